@@ -1,0 +1,1 @@
+"""Benchmarks behind `python -m simplex_deform bench` (outside core: they time and print)."""

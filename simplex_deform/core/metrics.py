@@ -1,0 +1,69 @@
+"""Deformation quality measures (DESIGN.md §3), on rest and deformed positions of one mesh."""
+
+import numpy as np
+
+from .mesh import triangle_normals
+
+
+def volume(vertices, triangles):
+    """Signed enclosed volume (divergence theorem); meaningful for closed meshes."""
+    u = vertices[triangles]
+    return float(np.einsum("ij,ij->i", u[:, 0], np.cross(u[:, 1], u[:, 2])).sum() / 6.0)
+
+
+def volume_ratio(rest, deformed, triangles):
+    return volume(deformed, triangles) / volume(rest, triangles)
+
+
+def area_ratios(rest, deformed, triangles):
+    a0 = np.linalg.norm(triangle_normals(rest, triangles), axis=1)
+    a1 = np.linalg.norm(triangle_normals(deformed, triangles), axis=1)
+    return a1 / a0
+
+
+def distortion(rest, deformed, triangles):
+    """Area-weighted mean of (s1-1)^2 + (s2-1)^2 over the per-triangle Jacobians."""
+    e0 = _frame_edges(rest, triangles)
+    e1 = _frame_edges(deformed, triangles)
+    # Express the deformed edges in an orthonormal frame of the rest triangle: J = E1 E0^+.
+    q, r = np.linalg.qr(e0)  # e0 (m, 3, 2): columns the two rest edges
+    jac = e1 @ np.linalg.inv(r) @ np.swapaxes(q, 1, 2) @ q  # (m, 3, 2) in the rest frame
+    s = np.linalg.svd(jac, compute_uv=False)
+    per_face = ((s - 1.0) ** 2).sum(axis=1)
+    area = np.linalg.norm(triangle_normals(rest, triangles), axis=1)
+    return float((per_face * area).sum() / area.sum())
+
+
+def _frame_edges(v, triangles):
+    u = v[triangles]
+    return np.stack([u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]], axis=2)
+
+
+def edge_face_pairs(triangles):
+    """(e, 2) pairs of triangles sharing an edge (manifold interior edges only)."""
+    m = len(triangles)
+    edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    face = np.repeat(np.arange(m), 3)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, face = edges[order], face[order]
+    same = (edges[1:] == edges[:-1]).all(axis=1)
+    # Keep edges shared by exactly two faces.
+    start = np.nonzero(same)[0]
+    single = np.ones(len(start), bool)
+    if len(start) > 1:
+        single &= ~np.isin(start, start + 1) & ~np.isin(start + 1, start)
+    start = start[single]
+    return np.stack([face[start], face[start + 1]], axis=1)
+
+
+def fold_overs(rest, deformed, triangles, threshold_degrees=90.0):
+    """Number of interior edges whose dihedral angle changed by more than the threshold."""
+    pairs = edge_face_pairs(triangles)
+
+    def angles(v):
+        n = triangle_normals(v, triangles)
+        n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-300
+        return np.arccos(np.clip((n[pairs[:, 0]] * n[pairs[:, 1]]).sum(axis=1), -1.0, 1.0))
+
+    change = np.abs(angles(deformed) - angles(rest))
+    return int(np.count_nonzero(change > np.radians(threshold_degrees)))

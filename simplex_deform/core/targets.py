@@ -1,0 +1,249 @@
+"""Per-face target transforms: bone transforms, twist spreading and joint blending (DESIGN.md §1.2).
+
+A face's target is its owner bone's map applied to the face's rest simplex points (system.py).
+With twist spreading or joint blending on, that map depends on the point's parameter t in [0, 1]
+along the bone. Maps are evaluated for a small set of *drivers*, each an (owner, neighbour, side, t)
+sample; a point's map is a fixed linear combination of at most two drivers (piecewise-linear in t),
+so every frame is linear in the drivers' transforms (the Φ path of DESIGN.md §1.3). With
+`levels=None` every point is its own driver: the exact maps.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import InvalidInputError
+from .rotations import (
+    axis_angle_matrix,
+    matrix_from_quat,
+    polar,
+    quat_from_matrix,
+    slerp,
+    twist_angle,
+)
+
+# Blend sides: the face is near its owner's head (neighbour = parent) or tail (neighbour = child).
+SIDE_NONE, SIDE_HEAD, SIDE_TAIL = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class TargetSettings:
+    twist: bool = False
+    joint_blend: float = 0.0
+    levels: int | None = 16  # samples per twisting bone or blend band; None = exact per point
+
+    def __post_init__(self):
+        if not np.isfinite(self.joint_blend) or not 0.0 <= self.joint_blend <= 0.5:
+            raise InvalidInputError(
+                f"joint_blend must be in [0, 0.5] (a fraction of the bone length), "
+                f"got {self.joint_blend}"
+            )
+        if self.levels is not None and self.levels < 2:
+            raise InvalidInputError(f"levels must be at least 2 or None, got {self.levels}")
+
+    @property
+    def is_plain(self):
+        """Targets are the bone transforms themselves (no dependence on t)."""
+        return not self.twist and self.joint_blend == 0.0
+
+
+@dataclass(frozen=True)
+class Drivers:
+    """Driver samples (K of them) and the sparse (m, K) map from drivers to face targets."""
+
+    owner: np.ndarray  # (K,) bone index, -1 = the rest shape (identity)
+    neighbour: np.ndarray  # (K,) bone blended with, -1 = none
+    side: np.ndarray  # (K,) SIDE_*
+    t: np.ndarray  # (K,) parameter along the owner
+    point_weights: sp.csr_matrix  # (P, K) from drivers to the maps at points; rows sum to 1
+
+    @property
+    def count(self):
+        return len(self.owner)
+
+
+def face_parameters(skeleton, centroids, owner, settings):
+    """Each face's t along its owner, and its blend neighbour and side (rest geometry)."""
+    m = len(owner)
+    t = np.ones(m)
+    neighbour = np.full(m, -1, dtype=np.int64)
+    side = np.zeros(m, dtype=np.int64)
+    owned = owner >= 0
+    if skeleton is None or not owned.any():
+        return t, neighbour, side
+    b = owner[owned]
+    rel = centroids[owned] - skeleton.heads[b]
+    t[owned] = np.clip((rel * skeleton.axes[b]).sum(axis=1) / skeleton.lengths[b], 0.0, 1.0)
+    jb = settings.joint_blend
+    if jb <= 0.0:
+        return t, neighbour, side
+    connected = skeleton.connected_to_parent()
+    parents = skeleton.parents
+    u_head = np.where(owned & connected[np.maximum(owner, 0)], t / jb, np.inf)
+    u_tail = np.full(m, np.inf)
+    tail_child = np.full(m, -1, dtype=np.int64)
+    children = np.nonzero(connected)[0]
+    for bone in np.unique(parents[children]):
+        kids = children[parents[children] == bone]
+        faces = np.nonzero(owner == bone)[0]
+        if len(faces) == 0:
+            continue
+        dist = np.stack([_segment_distance(centroids[faces], skeleton.heads[k], skeleton.tails[k])
+                         for k in kids], axis=1)
+        tail_child[faces] = kids[np.argmin(dist, axis=1)]
+        u_tail[faces] = (1.0 - t[faces]) / jb
+    head = (u_head < 1.0) & (u_head <= u_tail)
+    tail = (u_tail < 1.0) & ~head
+    neighbour[head] = parents[owner[head]]
+    side[head] = SIDE_HEAD
+    neighbour[tail] = tail_child[tail]
+    side[tail] = SIDE_TAIL
+    return t, neighbour, side
+
+
+def _segment_distance(points, head, tail):
+    axis = tail - head
+    s = np.clip(((points - head) @ axis) / (axis @ axis), 0.0, 1.0)
+    return np.linalg.norm(points - (head + s[:, None] * axis), axis=1)
+
+
+def point_parameters(skeleton, points, bone):
+    """t in [0, 1] of each point projected on its bone's rest segment."""
+    rel = points - skeleton.heads[bone]
+    return np.clip((rel * skeleton.axes[bone]).sum(axis=1) / skeleton.lengths[bone], 0.0, 1.0)
+
+
+def _group_samples(side, twist, jb, levels):
+    """The t samples of a driver group: piecewise-linear breakpoints covering [0, 1].
+
+    Twisting bones get `levels` samples along the whole bone; a blend band gets about
+    `levels * joint_blend` more (at least 4) inside the band, where the map also turns.
+    """
+    grid = np.linspace(0.0, 1.0, levels) if twist else np.array([0.0, 1.0])
+    if side == SIDE_NONE:
+        return grid if twist else np.array([1.0])
+    band = np.linspace(0.0, jb, max(4, int(np.ceil(levels * jb)) + 1))
+    if side == SIDE_TAIL:
+        band = 1.0 - band
+    inside = (grid > jb) if side == SIDE_HEAD else (grid < 1.0 - jb)
+    return np.unique(np.concatenate([band, grid[inside]]))
+
+
+def _driver_key(bone, neighbour, side, t, jb):
+    """Samples outside a blend band are the bone's own map: share them with the unblended group."""
+    if side == SIDE_HEAD and t >= jb or side == SIDE_TAIL and t <= 1.0 - jb:
+        return (bone, -1, SIDE_NONE, t)
+    return (bone, neighbour, side, t)
+
+
+def build_drivers(skeleton, centroids, owner, settings, points, point_face):
+    """Drivers for faces (owner per face, blend side from its centroid) and the weights of the
+    given points (each belonging to face point_face[p], usually its simplex points)."""
+    owner = np.asarray(owner, dtype=np.int64)
+    _, neighbour, side = face_parameters(skeleton, centroids, owner, settings)
+    p_owner = owner[point_face]
+    t = np.ones(len(points))
+    if skeleton is not None and (p_owner >= 0).any():
+        sel = p_owner >= 0
+        t[sel] = point_parameters(skeleton, points[sel], p_owner[sel])
+    if settings.levels is None:
+        weights = sp.identity(len(points), format="csr")
+        return Drivers(p_owner, neighbour[point_face], side[point_face], t, weights)
+    has_parent = (skeleton.parents >= 0) if skeleton is not None else np.zeros(0, bool)
+    keys = np.stack([owner, neighbour, side], axis=1)
+    groups, group_of_face = np.unique(keys, axis=0, return_inverse=True)
+    group_of_point = group_of_face.reshape(-1)[point_face]
+    index = {}  # driver key -> driver number
+    rows, cols, vals = [], [], []
+    jb = settings.joint_blend
+    for g, (b, n, s) in enumerate(groups):
+        pts = np.nonzero(group_of_point == g)[0]
+        twist = settings.twist and b >= 0 and has_parent[b]
+        samples = _group_samples(s, twist, jb, settings.levels)
+        ids = np.array([index.setdefault(_driver_key(b, n, s, float(x), jb), len(index))
+                        for x in samples])
+        if len(samples) == 1:
+            rows.append(pts)
+            cols.append(np.full(len(pts), ids[0]))
+            vals.append(np.ones(len(pts)))
+        else:
+            pos = np.interp(t[pts], samples, np.arange(len(samples)))
+            lo = np.minimum(np.floor(pos).astype(np.int64), len(samples) - 2)
+            w = pos - lo
+            rows += [pts, pts]
+            cols += [ids[lo], ids[lo + 1]]
+            vals += [1.0 - w, w]
+    table = np.array(list(index), dtype=np.float64).reshape(-1, 4)
+    weights = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(len(points), len(index)),
+    )
+    weights.eliminate_zeros()
+    return Drivers(table[:, 0].astype(np.int64), table[:, 1].astype(np.int64),
+                   table[:, 2].astype(np.int64), table[:, 3], weights)
+
+
+def bone_twists(skeleton, transforms):
+    """Each bone's twist angle about its own rest axis relative to its parent (0 for roots)."""
+    rot, _ = polar(transforms[:, :, :3])
+    parents = skeleton.parents
+    rel = np.swapaxes(rot[np.maximum(parents, 0)], 1, 2) @ rot
+    phi = twist_angle(quat_from_matrix(rel), skeleton.axes)
+    return np.where(parents >= 0, phi, 0.0)
+
+
+def _bone_map_at(skeleton, transforms, twists, bone, t):
+    """Affine (3, 4) of `bone` at parameter t: its transform after the spread twist pre-rotation
+    Twist(-(1-t) phi) about its rest axis through its rest head (DESIGN.md §1.2)."""
+    m = transforms[bone, :, :3]
+    head = skeleton.heads[bone]
+    tw = axis_angle_matrix(skeleton.axes[bone], -(1.0 - t) * twists[bone])
+    a = m @ tw
+    moved_head = np.einsum("kij,kj->ki", m, head) + transforms[bone, :, 3]
+    trans = moved_head - np.einsum("kij,kj->ki", a, head)
+    return a, trans
+
+
+def driver_transforms(skeleton, transforms, drivers, settings):
+    """The (K, 3, 4) target of every driver for one pose."""
+    count = drivers.count
+    out = np.tile(np.eye(3, 4), (count, 1, 1))
+    owned = drivers.owner >= 0
+    if not owned.any():
+        return out
+    if settings.is_plain:
+        out[owned] = transforms[drivers.owner[owned]]
+        return out
+    twists = bone_twists(skeleton, transforms) if settings.twist else np.zeros(skeleton.count)
+    idx = np.nonzero(owned)[0]
+    b = drivers.owner[idx]
+    a_own, t_own = _bone_map_at(skeleton, transforms, twists, b, drivers.t[idx])
+    out[idx, :, :3] = a_own
+    out[idx, :, 3] = t_own
+    blend = drivers.side[idx] != SIDE_NONE
+    if not blend.any():
+        return out
+    j = idx[blend]
+    b, n, s, t = drivers.owner[j], drivers.neighbour[j], drivers.side[j], drivers.t[j]
+    head_side = s == SIDE_HEAD
+    # The joint is the child's rest head; the neighbour is taken at its end on the joint.
+    joint = skeleton.heads[np.where(head_side, b, n)]
+    a_o, t_o = a_own[blend], t_own[blend]
+    a_n, t_n = _bone_map_at(skeleton, transforms, twists, n, np.where(head_side, 1.0, 0.0))
+    u = np.where(head_side, t, 1.0 - t) / settings.joint_blend
+    alpha = 0.5 + 0.5 * _smoothstep(np.clip(u, 0.0, 1.0))
+    r_o, p_o = polar(a_o)
+    r_n, p_n = polar(a_n)
+    rot = matrix_from_quat(slerp(quat_from_matrix(r_n), quat_from_matrix(r_o), alpha))
+    stretch = (1 - alpha)[:, None, None] * p_n + alpha[:, None, None] * p_o
+    a = rot @ stretch
+    moved_joint = ((1 - alpha)[:, None] * (np.einsum("kij,kj->ki", a_n, joint) + t_n)
+                   + alpha[:, None] * (np.einsum("kij,kj->ki", a_o, joint) + t_o))
+    out[j, :, :3] = a
+    out[j, :, 3] = moved_joint - np.einsum("kij,kj->ki", a, joint)
+    return out
+
+
+def _smoothstep(u):
+    return u * u * (3.0 - 2.0 * u)

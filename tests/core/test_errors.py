@@ -1,0 +1,100 @@
+"""Bad input raises a clear, typed error; n-gons and zero-area faces are handled."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from simplex_deform.core import shapes
+from simplex_deform.core.deformer import bind
+from simplex_deform.core.errors import (
+    EmptyMeshError,
+    InvalidInputError,
+    OwnershipError,
+    SingularSystemError,
+    UnusedBoneWarning,
+)
+from simplex_deform.core.skeleton import Skeleton, identity_transforms
+
+from helpers import joint_rotation
+
+
+@pytest.fixture
+def tube():
+    v, t = shapes.tube(rings=8, sides=8)
+    sk = shapes.chain_skeleton(2)
+    return v, t, sk, shapes.nearest_bone_owner(v, t, sk)
+
+
+def test_empty_mesh():
+    with pytest.raises(EmptyMeshError, match="no vertices"):
+        bind(np.zeros((0, 3)), np.zeros((0, 3), int), np.zeros(0, int))
+
+
+def test_no_owned_faces(tube):
+    v, t, sk, owner = tube
+    with pytest.raises(OwnershipError, match="run segmentation"):
+        bind(v, t, np.full(len(t), -1), sk)
+
+
+def test_a_bone_that_owns_nothing_warns(tube):
+    v, t, sk, _ = tube
+    with pytest.warns(UnusedBoneWarning, match=r"\[1\]"):
+        report = bind(v, t, np.zeros(len(t), int), sk).report
+    assert report.unused_bones == [1]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_input(tube, bad):
+    v, t, sk, owner = tube
+    broken = v.copy()
+    broken[3, 1] = bad
+    with pytest.raises(InvalidInputError, match="NaN or infinite"):
+        bind(broken, t, owner, sk)
+    deformer = bind(v, t, owner, sk)
+    pose = identity_transforms(2)
+    pose[1, 0, 3] = bad
+    with pytest.raises(InvalidInputError, match="NaN or infinite"):
+        deformer.deform(pose)
+
+
+def test_pin_out_of_range(tube):
+    v, t, sk, owner = tube
+    with pytest.raises(InvalidInputError, match=f"pin vertex {len(v)} is outside"):
+        bind(v, t, owner, sk, pins=[0, len(v)])
+
+
+def test_singular_system_without_anchor_pins_or_beta(tube):
+    v, t, sk, owner = tube
+    with pytest.raises(SingularSystemError, match="set beta > 0"):
+        bind(v, t, owner, sk, energy="beta", beta=0.0)
+
+
+def test_wrong_pose_shape(tube):
+    v, t, sk, owner = tube
+    with pytest.raises(InvalidInputError, match=r"\(2, 3, 4\)"):
+        bind(v, t, owner, sk).deform(np.zeros((3, 4, 4)))
+
+
+def test_zero_length_bone():
+    with pytest.raises(InvalidInputError, match="zero length"):
+        Skeleton([[0, 0, 0]], [[0, 0, 0]], [-1])
+
+
+def test_ngons_are_triangulated_and_zero_area_faces_skipped():
+    # A 3x1 strip of quads in the XY plane plus one degenerate triangle (collinear points).
+    v = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in range(4)] + [[4.0, 0, 0], [5.0, 0, 0]])
+    corners = np.array([0, 1, 5, 4, 1, 2, 6, 5, 2, 3, 7, 6, 3, 8, 9])
+    starts = np.array([0, 4, 8, 12])
+    totals = np.array([4, 4, 4, 3])
+    sk = Skeleton([[0.0, 0.5, 0]], [[3.0, 0.5, 0]], [-1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        deformer = bind(v, (corners, starts, totals), np.zeros(4, int), sk)
+    report = deformer.report
+    assert (report.faces, report.triangles, report.skipped_triangles) == (4, 6, 1)
+    assert report.orphan_vertices == 2  # the degenerate face's own vertices 8, 9 ride along
+    pose = joint_rotation(1, 0, (0, 0, 1), 30.0, (0, 0, 0))
+    x = deformer.deform(pose)
+    expected = v @ pose[0, :, :3].T
+    assert np.abs(x - expected).max() < 1e-9

@@ -1,0 +1,119 @@
+"""Correctness invariants of the solver (DESIGN.md §3): rigid invariance, scale, Φ = solve."""
+
+import numpy as np
+import pytest
+
+from simplex_deform.core import shapes
+from simplex_deform.core.deformer import bind
+from simplex_deform.core.factor import available_backends
+from simplex_deform.core.skeleton import Skeleton
+
+from helpers import joint_rotation, random_rigid
+
+MODES = {
+    "anchor": {"energy": "anchor"},
+    "beta": {"energy": "beta", "beta": 1.0},
+    "pinned": {"energy": "anchor", "pins": [0, 5, 17]},
+}
+TARGETS = {
+    "plain": {},
+    "twist+blend": {"twist": True, "joint_blend": 0.3},
+    "exact": {"twist": True, "joint_blend": 0.3, "levels": None},
+}
+
+
+def _tube():
+    v, t = shapes.tube(rings=12, sides=10)
+    sk = shapes.chain_skeleton(2)
+    return v, t, sk, shapes.nearest_bone_owner(v, t, sk)
+
+
+def _grid():
+    v, t = shapes.grid(nx=16, ny=8)
+    v[:, 2] = 0.4  # a flat mesh at constant z: the 2D mode must keep it
+    sk = Skeleton([[0.0, 0, 0.4], [1.0, 0, 0.4]], [[1.0, 0, 0.4], [2.0, 0, 0.4]], [-1, 0])
+    return v, t, sk, shapes.nearest_bone_owner(v, t, sk)
+
+
+def _planar_rigid(rng):
+    a = rng.uniform(0, 2 * np.pi)
+    m = np.eye(3, 4)
+    m[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    m[:2, 3] = rng.normal(size=2)
+    return m
+
+
+@pytest.mark.parametrize("targets", TARGETS)
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("dim", [3, 2])
+def test_one_rigid_motion_of_every_bone_moves_the_mesh_rigidly(dim, mode, targets, rng):
+    v, t, sk, owner = _tube() if dim == 3 else _grid()
+    deformer = bind(v, t, owner, sk, **MODES[mode], **TARGETS[targets])
+    assert deformer.dim == dim
+    size = np.ptp(v, axis=0).max()
+    for _ in range(3):
+        motion = random_rigid(rng) if dim == 3 else _planar_rigid(rng)
+        x = deformer.deform(np.stack([motion, motion]))
+        expected = v @ motion[:, :3].T + motion[:, 3]
+        assert np.abs(x - expected).max() < 1e-9 * size
+    if dim == 2:
+        assert np.array_equal(x[:, 2], v[:, 2])
+
+
+@pytest.mark.parametrize("mode", ["anchor", "beta"])
+def test_scaling_the_scene_by_ten_scales_the_result_by_ten(mode, rng):
+    v, t, sk, owner = _tube()
+    pose = joint_rotation(2, 1, (1, 0, 0), 70, (0, 0, 1))
+    pose[:, :, 3] += [0.3, -0.2, 0.1]
+    settings = dict(energy=mode, twist=True, joint_blend=0.3)
+    x = bind(v, t, owner, sk, **settings).deform(pose)
+    scaled_pose = pose.copy()
+    scaled_pose[:, :, 3] *= 10
+    x10 = bind(10 * v, t, owner, sk.scaled(10), **settings).deform(scaled_pose)
+    assert np.abs(x10 - 10 * x).max() < 1e-9 * 10 * np.ptp(v)
+    assert np.abs(x - v).max() > 0.1  # the pose really deforms
+
+
+@pytest.mark.parametrize("targets", ["plain", "twist+blend"])
+def test_phi_path_equals_solve_path(targets, rng):
+    v, t, sk, owner = _tube()
+    deformer = bind(v, t, owner, sk, path="phi", **TARGETS[targets])
+    assert deformer.phi is not None
+    for _ in range(4):
+        pose = np.stack([random_rigid(rng), random_rigid(rng)])
+        pose[:, :, :3] *= rng.uniform(0.8, 1.2, size=(2, 1, 3))  # non-rigid too
+        a = deformer.deform(pose, path="phi")
+        b = deformer.deform(pose, path="solve")
+        assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+        assert np.abs(a - v).max() > 0.1
+
+
+def test_auto_path_measures_both_and_keeps_the_faster():
+    v, t, sk, owner = _tube()
+    report = bind(v, t, owner, sk).report
+    assert set(report.frame_seconds) == {"solve", "phi"}
+    assert report.path == min(report.frame_seconds, key=report.frame_seconds.get)
+
+
+@pytest.mark.parametrize("mode", ["anchor", "beta"])
+def test_moving_the_rest_scene_only_moves_the_result(mode):
+    """The energy does not depend on where the origin is (the β term compares centroids)."""
+    v, t, sk, owner = _tube()
+    pose = joint_rotation(2, 1, (1, 0, 0), 90, (0, 0, 1))
+    x = bind(v, t, owner, sk, energy=mode).deform(pose)
+    shift = np.array([30.0, -12.0, 5.0])
+    moved = Skeleton(sk.heads + shift, sk.tails + shift, sk.parents)
+    moved_pose = pose.copy()
+    moved_pose[:, :, 3] += shift - np.einsum("bij,j->bi", pose[:, :, :3], shift)
+    x_moved = bind(v + shift, t, owner, moved, energy=mode).deform(moved_pose)
+    assert np.abs(x_moved - shift - x).max() < 1e-9 * np.abs(shift).max()
+
+
+@pytest.mark.parametrize("solver", available_backends())
+def test_every_factorisation_backend_gives_the_same_result(solver, rng):
+    v, t, sk, owner = _tube()
+    pose = np.stack([random_rigid(rng), random_rigid(rng)])
+    reference = bind(v, t, owner, sk, solver="superlu", path="solve").deform(pose)
+    deformer = bind(v, t, owner, sk, solver=solver, path="solve")
+    assert deformer.report.backend == solver
+    assert np.abs(deformer.deform(pose) - reference).max() <= 1e-10 * np.abs(reference).max()
