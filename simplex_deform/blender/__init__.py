@@ -1,9 +1,11 @@
 """The Blender layer: reads and writes Blender data, no linear algebra (DESIGN.md §2).
 
-Properties, operators, panels and handlers register here (issue: the extension).
+Each module registers its own classes or handlers, in this order (and the reverse to unregister).
 """
 
-_MODULES = ()
+from . import handlers, interface, operators, properties
+
+_MODULES = (properties, operators, interface, handlers)
 
 
 def register():

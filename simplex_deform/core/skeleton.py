@@ -133,3 +133,126 @@ def identity_transforms(count):
 def apply_transform(transform, points):
     """Apply one (3, 4) affine map to points (n, 3)."""
     return points @ transform[:, :3].T + transform[:, 3]
+
+
+def space_map(mesh_world, armature_world):
+    """4x4 map from armature space to the mesh object's local space: W_mesh^-1 W_arm."""
+    return np.linalg.solve(np.asarray(mesh_world, float), np.asarray(armature_world, float))
+
+
+def transform_points(matrix, points):
+    m = np.asarray(matrix, dtype=np.float64)
+    return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def blender_transforms(pose_matrices, rest_matrices, armature_to_mesh):
+    """Blender mode (DESIGN.md §1.2): D_b = pose.matrix @ matrix_local^-1 in armature space,
+    conjugated into the mesh's local space. Returns (B, 3, 4)."""
+    m = np.asarray(armature_to_mesh, dtype=np.float64)
+    d = np.asarray(pose_matrices, float) @ np.linalg.inv(np.asarray(rest_matrices, float))
+    return (m @ d @ np.linalg.inv(m))[:, :3, :]
+
+
+def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolerance=1e-3):
+    """Bone segments from joint positions (DESIGN.md §1.4), for rigs whose tails are guesses.
+
+    A bone keeps its tail where it reaches a child's head; otherwise its segment runs to the head
+    of one child (the one continuing the parent's direction; for a root, the one with the largest
+    subtree). A leaf points along its parent's direction, as far as the mesh points beyond its
+    head that are nearer to it than to any other bone reach. A bone whose children all sit on its
+    head (a glTF root joint) has no segment of its own: it keeps its given tail and is marked
+    inactive, as are bones the caller marks inactive (their joints give no direction). Returns
+    (Skeleton, active (B,) bool). tolerance is relative to the skeleton size.
+    """
+    heads = _finite_points(heads, "bone heads")
+    tails = _finite_points(tails, "bone tails")
+    parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+    count = len(parents)
+    size = max(float(np.linalg.norm(np.ptp(np.vstack([heads, tails]), axis=0))), 1e-12)
+    tol = tolerance * size
+    children = [np.nonzero(parents == b)[0] for b in range(count)]
+    subtree = np.ones(count, dtype=np.int64)
+    for b in _leaves_first(parents):
+        if parents[b] >= 0:
+            subtree[parents[b]] += subtree[b]
+    new_tails = tails.copy()
+    active = np.ones(count, bool) if active is None else np.asarray(active, bool).copy()
+    given = active.copy()
+    leaves = []
+    for b in range(count):
+        kids = children[b]
+        apart = kids[np.linalg.norm(heads[kids] - heads[b], axis=1) > tol]
+        if len(apart) and np.linalg.norm(heads[apart] - tails[b], axis=1).min() <= tol:
+            continue  # the tail already reaches a child (a rig built in Blender)
+        if len(apart):
+            incoming = _incoming_direction(heads, parents, b, tol, given)
+            if incoming is None:
+                choice = apart[np.argmax(subtree[apart])]
+            else:
+                out = heads[apart] - heads[b]
+                out /= np.linalg.norm(out, axis=1, keepdims=True)
+                choice = apart[np.argmax(out @ incoming)]
+            new_tails[b] = heads[choice]
+        elif len(kids):
+            active[b] = False  # every child sits on this joint
+        else:
+            leaves.append(b)
+    for b in leaves:
+        direction = _incoming_direction(heads, parents, b, tol, given)
+        if direction is None:
+            direction = (tails[b] - heads[b]) / np.linalg.norm(tails[b] - heads[b])
+        length = _leaf_length(b, heads, new_tails, direction, active, leaves, points, parents)
+        new_tails[b] = heads[b] + length * direction
+    return Skeleton(heads, new_tails, parents), active
+
+
+def _leaves_first(parents):
+    depth = np.zeros(len(parents), dtype=np.int64)
+    for b in range(len(parents)):
+        p, d = parents[b], 0
+        while p >= 0 and d <= len(parents):
+            p, d = parents[p], d + 1
+        depth[b] = d
+    return np.argsort(-depth, kind="stable")
+
+
+def _incoming_direction(heads, parents, b, tol, usable):
+    """Unit direction from the nearest usable ancestor joint apart from b's head, or None."""
+    p = parents[b]
+    while p >= 0 and usable[p]:
+        v = heads[b] - heads[p]
+        n = np.linalg.norm(v)
+        if n > tol:
+            return v / n
+        p = parents[p]
+    return None
+
+
+def _leaf_length(b, heads, tails, direction, active, leaves, points, parents):
+    """How far the mesh reaches beyond a leaf's head along its direction (points nearer to the
+    leaf's ray than to any other segment); without points, half the parent's length."""
+    p = parents[b]
+    fallback = 0.5 * np.linalg.norm(tails[p] - heads[p]) if p >= 0 else 1.0
+    if points is None or len(points) == 0:
+        return fallback
+    pts = np.asarray(points, dtype=np.float64)
+    proj = (pts - heads[b]) @ direction
+    ahead = proj > 0
+    ray_dist = np.linalg.norm(pts - heads[b] - np.maximum(proj, 0)[:, None] * direction, axis=1)
+    others = [k for k in range(len(heads)) if active[k] and k != b and k not in leaves]
+    closest = ahead.copy()
+    for k in others:
+        ax = tails[k] - heads[k]
+        s = np.clip(((pts - heads[k]) @ ax) / (ax @ ax), 0, 1)
+        closest &= ray_dist < np.linalg.norm(pts - heads[k] - s[:, None] * ax, axis=1)
+    if not closest.any():
+        return fallback
+    return max(float(np.percentile(proj[closest], 95)), 1e-3 * fallback)
+
+
+def object_motion(mesh_world, target_rest_world, target_world):
+    """A target object's motion since bind, as a map in the mesh's local space:
+    W_mesh^-1 W_target W_target_rest^-1 W_mesh (a hook). Returns (3, 4)."""
+    w = np.asarray(mesh_world, dtype=np.float64)
+    motion = np.asarray(target_world, float) @ np.linalg.inv(np.asarray(target_rest_world, float))
+    return (np.linalg.solve(w, motion @ w))[:3, :]

@@ -1,0 +1,91 @@
+"""`bench --segmentation`: ownership against the rigs' own skin weights (DESIGN.md §1.4), on the
+glTF rigs, plus Workbench pictures coloured by owner. Needs the bpy module."""
+
+import os
+import time
+
+import numpy as np
+
+from ..core import segmentation as seg
+from ..core.mesh import triangulate_polygons
+
+RIGS = ("RiggedSimple", "RiggedFigure", "CesiumMan", "Fox")
+
+
+def weight_owner(weights, corners, starts, totals):
+    """Per face, the bone with the largest summed skin weight over its corners (-1: none)."""
+    face = np.repeat(np.arange(len(starts)), totals)
+    summed = np.zeros((len(starts), weights.shape[1]))
+    np.add.at(summed, face, weights[corners])
+    owner = np.argmax(summed, axis=1)
+    owner[summed.max(axis=1) <= 0] = -1
+    return owner
+
+
+def related(parents):
+    """(B, B) bool: bone j is b itself, its parent, a child or a sibling."""
+    count = len(parents)
+    rel = np.eye(count, dtype=bool)
+    for b, p in enumerate(parents):
+        if p >= 0:
+            rel[b, p] = rel[p, b] = True
+            rel[b, parents == p] = True
+    return rel
+
+
+def scores(owner, reference, areas, parents):
+    valid = reference >= 0
+    a = areas[valid]
+    agree = float((a * (owner[valid] == reference[valid])).sum() / a.sum())
+    rel = related(parents)
+    ok = (owner[valid] >= 0) & rel[reference[valid], np.maximum(owner[valid], 0)]
+    gross = float((a * ~ok).sum() / a.sum())
+    return agree, gross
+
+
+def measure_rig(path, delta_factor=seg.DEFAULT_DELTA_FACTOR):
+    import bpy
+
+    from ..blender import meshdata, raycast, scene_data
+    from ..core.skeleton import transform_points  # noqa: F401  (space maps live in core)
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=path)
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    obj = max((o for o in bpy.data.objects if o.type == "MESH"), key=lambda o: len(o.vertex_groups))
+    m = scene_data.mesh_arrays(obj)
+    r = scene_data.rig_arrays(obj, arm, points=m.vertices)
+    corners, starts, totals = m.polygons
+    tris, tri_face = triangulate_polygons(corners, starts, totals)
+    t0 = time.perf_counter()
+    centroids, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
+    delta = delta_factor / seg.DEFAULT_DELTA_FACTOR * seg.default_delta(centroids, r.skeleton,
+                                                                       r.active)
+    owner, report = seg.segment(m.vertices, m.polygons, r.skeleton, active=r.active, delta=delta,
+                                crossings=raycast.crossing_counter(m.vertices, tris))
+    seconds = time.perf_counter() - t0
+    weights = meshdata.vertex_group_weights(obj, r.names)
+    orig_corners = meshdata.polygons(obj.data)[0]
+    reference = weight_owner(weights, orig_corners, starts, totals)
+    agree, gross = scores(owner, reference, areas, r.skeleton.parents)
+    adjacency, _ = seg.face_adjacency(corners, starts, totals, len(starts))
+    islands = seg.count_islands(owner, adjacency, len(r.names))
+    stray = int(np.maximum(islands - 1, 0).sum())
+    return {"rig": os.path.basename(path), "faces": len(starts), "bones": len(r.names),
+            "active": int(r.active.sum()), "agreement": agree, "gross": gross,
+            "stray_islands": stray, "seconds": seconds, "report": report,
+            "owner": owner, "reference": reference, "obj": obj.name}
+
+
+def main(data_dir, out_dir=None, say=print):
+    say("| rig | faces | bones (active) | agreement | gross errors | stray islands | by geodesic "
+        "| seconds |")
+    say("|---|---|---|---|---|---|---|---|")
+    rows = []
+    for name in RIGS:
+        row = measure_rig(os.path.join(data_dir, f"{name}.glb"))
+        rows.append(row)
+        say(f"| {name} | {row['faces']} | {row['bones']} ({row['active']}) "
+            f"| {row['agreement']:.3f} | {100 * row['gross']:.2f}% | {row['stray_islands']} "
+            f"| {row['report'].by_geodesic} | {row['seconds']:.2f} |")
+    return rows

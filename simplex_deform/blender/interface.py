@@ -1,0 +1,67 @@
+"""The panel (Properties editor, Object Data tab of a mesh) and the edit-mode menu entries."""
+
+import bpy
+
+
+class SIMPLEX_PT_deform(bpy.types.Panel):
+    bl_label = "Simplex Deform"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "data"
+
+    @classmethod
+    def poll(cls, context):
+        return context.object is not None and context.object.type == "MESH"
+
+    def draw(self, context):
+        obj = context.object
+        s = obj.simplex_deform
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(s, "armature")
+        col = layout.column(heading="Segmentation")
+        col.prop(s, "delta")
+        row = col.row(align=True)
+        row.operator("simplex_deform.segment")
+        row.operator("simplex_deform.show_segments", text="Show / Hide")
+        if obj.mode == "EDIT":
+            col.operator("simplex_deform.assign_faces")
+        col = layout.column(heading="Deformation")
+        col.prop(s, "energy")
+        sub = col.column()
+        sub.active = s.energy == "BETA"
+        sub.prop(s, "beta")
+        col.prop(s, "bone_mode")
+        col.prop(s, "twist")
+        col.prop(s, "joint_blend")
+        col.prop(s, "force_3d")
+        col = layout.column(heading="Pins")
+        col.prop_search(s, "pin_group", obj, "vertex_groups")
+        col.prop(s, "pin_target")
+        if s.pin_target == "OBJECT":
+            col.prop(s, "pin_object")
+        row = layout.row(align=True)
+        row.scale_y = 1.3
+        row.operator("simplex_deform.bind", text="Re-bind" if s.is_bound else "Bind")
+        row.operator("simplex_deform.unbind")
+        box = layout.box()
+        if s.is_bound:
+            box.label(text=f"Bound: {s.status_faces} faces, {s.status_bones} bones", icon="CHECKMARK")
+            box.label(text=f"Bind {s.bind_seconds:.2f} s, frame {s.frame_ms:.1f} ms")
+        else:
+            box.label(text="Not bound")
+        if s.last_error:
+            box.label(text=s.last_error, icon="ERROR")
+
+
+CLASSES = (SIMPLEX_PT_deform,)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,67 @@
+"""Reading mesh data into arrays and writing arrays back (DESIGN.md §2): no linear algebra."""
+
+import numpy as np
+
+
+def rest_vertices(mesh):
+    """(n, 3) float64 rest positions of a bpy Mesh, in its local space."""
+    co = np.empty(3 * len(mesh.vertices), dtype=np.float64)
+    mesh.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3)
+
+
+def polygons(mesh):
+    """(corner_vertices, loop_starts, loop_totals) int64 arrays, as Blender stores faces."""
+    corners = np.empty(len(mesh.loops), dtype=np.int64)
+    mesh.loops.foreach_get("vertex_index", corners)
+    starts = np.empty(len(mesh.polygons), dtype=np.int64)
+    totals = np.empty(len(mesh.polygons), dtype=np.int64)
+    mesh.polygons.foreach_get("loop_start", starts)
+    mesh.polygons.foreach_get("loop_total", totals)
+    return corners, starts, totals
+
+
+def vertex_group_weights(obj, names):
+    """(n, len(names)) float32 weights of the object's vertex groups named `names` (0 where the
+    group or the vertex's membership is missing). Used by benchmarks and hints, not per frame."""
+    index = {g.index: k for k, g in enumerate(obj.vertex_groups) if g.name in names}
+    column = {g.index: names.index(g.name) for g in obj.vertex_groups if g.name in names}
+    weights = np.zeros((len(obj.data.vertices), len(names)), dtype=np.float32)
+    if not index:
+        return weights
+    for v in obj.data.vertices:
+        for g in v.groups:
+            k = column.get(g.group)
+            if k is not None:
+                weights[v.index, k] = g.weight
+    return weights
+
+
+def read_face_int(mesh, name):
+    """A FACE-domain INT attribute as an int64 array, or None when it does not exist."""
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.domain != "FACE" or attr.data_type != "INT":
+        return None
+    out = np.empty(len(mesh.polygons), dtype=np.int32)
+    attr.data.foreach_get("value", out)
+    return out.astype(np.int64)
+
+
+def write_face_int(mesh, name, values):
+    attr = mesh.attributes.get(name)
+    if attr is not None and (attr.domain != "FACE" or attr.data_type != "INT"):
+        mesh.attributes.remove(attr)
+        attr = None
+    if attr is None:
+        attr = mesh.attributes.new(name, "INT", "FACE")
+    attr.data.foreach_set("value", np.asarray(values, dtype=np.int32))
+
+
+def vertex_group_members(obj, name):
+    """Indices of the vertices in vertex group `name` with a weight > 0 (empty when missing)."""
+    group = obj.vertex_groups.get(name)
+    if group is None:
+        return np.zeros(0, dtype=np.int64)
+    gi = group.index
+    members = [v.index for v in obj.data.vertices for g in v.groups if g.group == gi and g.weight > 0]
+    return np.array(members, dtype=np.int64)

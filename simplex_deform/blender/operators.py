@@ -1,0 +1,211 @@
+"""Operators (DESIGN.md §2). Each reports errors in the UI and cancels, leaving data untouched."""
+
+import bmesh
+import bpy
+from bpy.props import EnumProperty, FloatProperty
+
+from ..core.errors import SimplexDeformError
+from . import output, ownership, state
+from .progress import Progress
+
+
+def _mesh_object(context):
+    obj = context.object
+    return obj if obj is not None and obj.type == "MESH" else None
+
+
+def _fail(operator, obj, error):
+    message = str(error)
+    if obj is not None:
+        obj.simplex_deform.last_error = message
+    operator.report({"ERROR"}, message)
+    return {"CANCELLED"}
+
+
+class SIMPLEX_OT_bind(bpy.types.Operator):
+    """Bind the mesh to its armature: segment if needed, factorise, add the output modifier"""
+
+    bl_idname = "simplex_deform.bind"
+    bl_label = "Bind"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_object(context) is not None
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        had_ownership = bool(ownership.has_ownership(obj))
+        try:
+            with Progress(context, "Simplex Deform: bind") as progress:
+                report = state.bind_object(obj, progress)
+            output.add_modifier(obj)
+            state.disable_armature_modifiers(obj)
+            state.solve_object(obj)
+        except (SimplexDeformError, ValueError) as error:
+            if not had_ownership and obj.simplex_deform.bind_added_ownership:
+                attr = obj.data.attributes.get(ownership.OWNER)
+                if attr is not None:
+                    obj.data.attributes.remove(attr)
+                obj.simplex_deform.bones.clear()
+                obj.simplex_deform.bind_added_ownership = False
+            state.forget(obj.name_full)
+            return _fail(self, obj, error)
+        s = obj.simplex_deform
+        self.report({"INFO"}, f"Bound '{obj.name}': {s.status_faces} faces, {s.status_bones} "
+                              f"bones, {s.bind_seconds:.2f} s ({report.path} path)")
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_unbind(bpy.types.Operator):
+    """Remove everything Bind added; the mesh, its modifiers and attributes are as before"""
+
+    bl_idname = "simplex_deform.unbind"
+    bl_label = "Unbind"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.simplex_deform.is_bound
+
+    def execute(self, context):
+        state.unbind_object(_mesh_object(context))
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_segment(bpy.types.Operator):
+    """Compute which deform bone owns each face (faces assigned by hand are kept)"""
+
+    bl_idname = "simplex_deform.segment"
+    bl_label = "Segment"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_object(context) is not None
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        s = obj.simplex_deform
+        try:
+            state.check_bindable(obj)
+            if s.armature is None:
+                raise SimplexDeformError("set an armature first")
+            with Progress(context, "Simplex Deform: segment") as progress:
+                report = ownership.segment_object(obj, s.armature, delta=s.delta,
+                                                  progress=progress)
+            if ownership.hide_segments(obj):
+                ownership.show_segments(obj)
+        except (SimplexDeformError, ValueError) as error:
+            return _fail(self, obj, error)
+        s.last_error = ""
+        self.report({"INFO"}, f"Segmented {len(obj.data.polygons)} faces into "
+                              f"{len(s.bones)} bones (δ = {report.delta:.4g}, "
+                              f"{report.locked} locked, {report.by_geodesic} by geodesic rule)")
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_assign_faces(bpy.types.Operator):
+    """Give the selected faces to the armature's active bone and lock them"""
+
+    bl_idname = "simplex_deform.assign_faces"
+    bl_label = "Assign Faces to Active Bone"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.mode == "EDIT"
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        arm = obj.simplex_deform.armature
+        bone = arm.data.bones.active if arm is not None else None
+        if bone is None:
+            return _fail(self, obj, "set an armature and make one of its bones active")
+        if not bone.use_deform:
+            return _fail(self, obj, f"bone '{bone.name}' is not a deform bone")
+        bm = bmesh.from_edit_mesh(obj.data)
+        count = ownership.assign_selected_faces(obj, bone.name, bm)
+        bmesh.update_edit_mesh(obj.data)
+        self.report({"INFO"}, f"{count} faces assigned to '{bone.name}' and locked")
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_show_segments(bpy.types.Operator):
+    """Colour the faces by owning bone (Solid view, Attribute colouring); run again to hide"""
+
+    bl_idname = "simplex_deform.show_segments"
+    bl_label = "Show Segments"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.mode != "EDIT"
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        if ownership.hide_segments(obj):
+            return {"FINISHED"}
+        try:
+            ownership.show_segments(obj)
+        except SimplexDeformError as error:
+            return _fail(self, obj, error)
+        screen = getattr(context, "screen", None)
+        for area in (screen.areas if screen else ()):
+            if area.type == "VIEW_3D":
+                shading = area.spaces.active.shading
+                if shading.type == "SOLID":
+                    shading.color_type = "VERTEX"
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_set_energy(bpy.types.Operator):
+    """Switch the energy (and β) and re-factorise"""
+
+    bl_idname = "simplex_deform.set_energy"
+    bl_label = "Set Energy"
+    bl_options = {"REGISTER", "UNDO"}
+
+    energy: EnumProperty(items=[("ANCHOR", "Anchored", ""), ("BETA", "Translation (β)", "")])
+    beta: FloatProperty(name="β", min=0.0, default=1.0)
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_object(context) is not None
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        s = obj.simplex_deform
+        s.energy = self.energy
+        s.beta = self.beta
+        if s.is_bound:
+            try:
+                with Progress(context, "Simplex Deform: re-factorise") as progress:
+                    state.bind_object(obj, progress)
+                state.solve_object(obj)
+            except (SimplexDeformError, ValueError) as error:
+                return _fail(self, obj, error)
+        return {"FINISHED"}
+
+
+CLASSES = (
+    SIMPLEX_OT_bind,
+    SIMPLEX_OT_unbind,
+    SIMPLEX_OT_segment,
+    SIMPLEX_OT_assign_faces,
+    SIMPLEX_OT_show_segments,
+    SIMPLEX_OT_set_energy,
+)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

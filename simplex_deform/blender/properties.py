@@ -1,0 +1,109 @@
+"""Settings of a bound mesh: `Object.simplex_deform` (DESIGN.md §2). Saved with the .blend."""
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+from bpy.types import PropertyGroup
+
+
+def _is_armature(_self, obj):
+    return obj.type == "ARMATURE"
+
+
+class SIMPLEX_PG_bone(PropertyGroup):
+    """One entry of the bone-name table that the `simplex_bone` face attribute indexes."""
+
+    name: StringProperty(name="Bone")
+
+
+class SIMPLEX_PG_settings(PropertyGroup):
+    armature: PointerProperty(
+        name="Armature", type=bpy.types.Object, poll=_is_armature,
+        description="The armature whose deform bones drive this mesh",
+    )
+    energy: EnumProperty(
+        name="Energy",
+        items=[
+            ("ANCHOR", "Anchored", "Rotations only; one vertex per part follows its bone"),
+            ("BETA", "Translation (β)", "Also pull each face toward its bone's translation"),
+        ],
+        default="ANCHOR",
+    )
+    beta: FloatProperty(
+        name="β", min=0.0, soft_max=100.0, default=1.0,
+        description="Weight of the translation term (dimensionless, scaled by the mesh size)",
+    )
+    bone_mode: EnumProperty(
+        name="Bone Mode",
+        items=[
+            ("MATRIX", "Pose Matrices", "Bones' full pose transforms (rotation, roll, scale)"),
+            ("SEGMENT", "Joint Segments", "Only joint positions (the paper's mode)"),
+        ],
+        default="MATRIX",
+    )
+    twist: BoolProperty(
+        name="Twist Spreading", default=True,
+        description="Spread each bone's twist along it instead of at its head (no candy wrapper)",
+    )
+    joint_blend: FloatProperty(
+        name="Joint Blend", min=0.0, max=0.5, default=0.3, subtype="FACTOR",
+        description="Blend rotations across each joint over this fraction of the bone length "
+                    "(0 = the paper's hard boundaries)",
+    )
+    force_3d: BoolProperty(
+        name="Force 3D", default=False,
+        description="Use 3D simplices even for a flat mesh in its local XY plane",
+    )
+    pin_group: StringProperty(
+        name="Pin Group", default="simplex_pins",
+        description="Vertex group whose vertices are pinned",
+    )
+    pin_target: EnumProperty(
+        name="Pin Target",
+        items=[
+            ("BONE", "Bone", "A pin moves with the bone that owns it"),
+            ("REST", "Rest", "A pin stays at its rest position"),
+            ("OBJECT", "Object", "Pins follow an object's motion, like a hook"),
+        ],
+        default="BONE",
+    )
+    pin_object: PointerProperty(name="Pin Object", type=bpy.types.Object)
+    delta: FloatProperty(
+        name="δ", min=0.0, default=0.0, subtype="DISTANCE",
+        description="Segmentation penalty per surface crossing and threshold "
+                    "(0 = automatic: twice the median face-to-skeleton distance)",
+    )
+    bones: CollectionProperty(type=SIMPLEX_PG_bone)
+    # Status (written by the extension, shown read-only).
+    is_bound: BoolProperty(name="Bound", default=False)
+    status_faces: IntProperty(name="Faces", default=0)
+    status_bones: IntProperty(name="Bones", default=0)
+    bind_seconds: FloatProperty(name="Bind Time", default=0.0, unit="TIME_ABSOLUTE")
+    frame_ms: FloatProperty(name="Frame Time (ms)", default=0.0)
+    last_error: StringProperty(name="Last Error", default="")
+    disabled_modifiers: StringProperty(default="")  # Armature modifiers bind turned off, "\t"-joined
+    bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
+    pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind
+
+
+CLASSES = (SIMPLEX_PG_bone, SIMPLEX_PG_settings)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.simplex_deform = PointerProperty(type=SIMPLEX_PG_settings)
+
+
+def unregister():
+    del bpy.types.Object.simplex_deform
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)
