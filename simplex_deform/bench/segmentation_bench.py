@@ -47,7 +47,6 @@ def measure_rig(path, delta_factor=seg.DEFAULT_DELTA_FACTOR):
     import bpy
 
     from ..blender import meshdata, raycast, scene_data
-    from ..core.skeleton import transform_points  # noqa: F401  (space maps live in core)
 
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=path)
@@ -72,9 +71,30 @@ def measure_rig(path, delta_factor=seg.DEFAULT_DELTA_FACTOR):
     islands = seg.count_islands(owner, adjacency, len(r.names))
     stray = int(np.maximum(islands - 1, 0).sum())
     return {"rig": os.path.basename(path), "faces": len(starts), "bones": len(r.names),
+            "names": r.names,
             "active": int(r.active.sum()), "agreement": agree, "gross": gross,
             "stray_islands": stray, "seconds": seconds, "report": report,
             "owner": owner, "reference": reference, "obj": obj.name}
+
+
+def render_owners(row, path):
+    """A Workbench picture of the rig's mesh coloured by owner."""
+    import bpy
+
+    from ..blender import ownership, render
+
+    obj = bpy.data.objects[row["obj"]]
+    for other in bpy.data.objects:
+        other.hide_render = other.type != "MESH" or other is not obj
+    for mod in obj.modifiers:  # show the rest pose
+        mod.show_render = False
+    ownership.store_owners(obj, row["owner"], row["names"])
+    ownership.show_segments(obj)
+    scene = bpy.context.scene
+    render.workbench(scene, resolution=(520, 520), colour="VERTEX")
+    render.frame_camera(scene, [obj], margin=0.75,
+                        direction=(0.55, 1.0, -0.25) if row["rig"] == "Fox.glb" else (0, 1, 0))
+    return render.render_still(scene, path)
 
 
 def main(data_dir, out_dir=None, say=print):
@@ -85,7 +105,13 @@ def main(data_dir, out_dir=None, say=print):
     for name in RIGS:
         row = measure_rig(os.path.join(data_dir, f"{name}.glb"))
         rows.append(row)
+        if out_dir and name in ("CesiumMan", "Fox"):
+            os.makedirs(out_dir, exist_ok=True)
+            row["picture"] = render_owners(row, os.path.join(out_dir, f"segments_{name}.png"))
         say(f"| {name} | {row['faces']} | {row['bones']} ({row['active']}) "
             f"| {row['agreement']:.3f} | {100 * row['gross']:.2f}% | {row['stray_islands']} "
             f"| {row['report'].by_geodesic} | {row['seconds']:.2f} |")
+    for row in rows:
+        if "picture" in row:
+            say(f"picture: {row['picture']}")
     return rows

@@ -46,7 +46,8 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         row.operator("simplex_deform.unbind")
         box = layout.box()
         if s.is_bound:
-            box.label(text=f"Bound: {s.status_faces} faces, {s.status_bones} bones", icon="CHECKMARK")
+            box.label(text=f"Bound: {s.status_faces} faces, {s.status_bones} bones",
+                      icon="CHECKMARK")
             box.label(text=f"Bind {s.bind_seconds:.2f} s, frame {s.frame_ms:.1f} ms")
         else:
             box.label(text="Not bound")

@@ -63,5 +63,6 @@ def vertex_group_members(obj, name):
     if group is None:
         return np.zeros(0, dtype=np.int64)
     gi = group.index
-    members = [v.index for v in obj.data.vertices for g in v.groups if g.group == gi and g.weight > 0]
+    members = [v.index for v in obj.data.vertices
+               for g in v.groups if g.group == gi and g.weight > 0]
     return np.array(members, dtype=np.int64)

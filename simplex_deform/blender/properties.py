@@ -89,7 +89,8 @@ class SIMPLEX_PG_settings(PropertyGroup):
     bind_seconds: FloatProperty(name="Bind Time", default=0.0, unit="TIME_ABSOLUTE")
     frame_ms: FloatProperty(name="Frame Time (ms)", default=0.0)
     last_error: StringProperty(name="Last Error", default="")
-    disabled_modifiers: StringProperty(default="")  # Armature modifiers bind turned off, "\t"-joined
+    # Armature modifiers bind turned off, "\t"-joined.
+    disabled_modifiers: StringProperty(default="")
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
     pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind
 

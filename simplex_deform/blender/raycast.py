@@ -11,7 +11,7 @@ MAX_CROSSINGS = 16
 def crossing_counter(vertices, triangles):
     """A `crossings(origins, ends) -> counts` function over the given triangle mesh."""
     tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(), epsilon=0.0)
-    eps = 1e-6 * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    eps = 1e-4 * float(np.linalg.norm(np.ptp(vertices, axis=0)))
 
     def crossings(origins, ends):
         counts = np.zeros(len(origins), dtype=np.int64)

@@ -17,6 +17,7 @@ from .errors import InvalidInputError, OwnershipError
 
 DEFAULT_DELTA_FACTOR = 2.0  # δ = factor × median face-to-skeleton distance (choice, measured)
 CANDIDATES = 4  # bones per face tried in order of distance before the geodesic rule
+SEED_SLACK = 1.05  # geodesic seeds: vertices within this factor of a joint's nearest distance
 CHUNK = 8192  # faces per block of the (faces × bones) distance computation
 
 
@@ -111,7 +112,13 @@ def _geodesic_owner(vertices, triangles, triangle_face, faces, centroids, skelet
     bones = np.nonzero(active)[0]
     joints = np.concatenate([skeleton.heads[bones], skeleton.tails[bones]])
     joint_bone = np.concatenate([bones, bones])
-    sources = cKDTree(vertices).query(joints)[1]
+    # Seeds: the vertices (nearly) nearest each joint, e.g. a whole ring around a limb's joint.
+    tree = cKDTree(vertices)
+    nearest = tree.query(joints)[0]
+    seeds = tree.query_ball_point(joints, nearest * SEED_SLACK + 1e-12)
+    sources = np.concatenate([np.asarray(s_, dtype=np.int64) for s_ in seeds])
+    seed_joint = np.repeat(np.arange(len(joints)), [len(s_) for s_ in seeds])
+    joint_bone = joint_bone[seed_joint]
     unique_sources, source_of_joint = np.unique(sources, return_inverse=True)
     i = triangles[:, [0, 1, 2]].ravel()
     j = triangles[:, [1, 2, 0]].ravel()
@@ -243,14 +250,16 @@ def count_islands(owner, adjacency, n_bones):
 
 
 def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=None,
-            tail_free=None, delta=None, locked=None, locked_owner=None, progress=None):
+            tail_free=None, delta=None, locked=None, locked_owner=None, merge=True,
+            progress=None):
     """Owner bone per face (DESIGN.md §1.4). Returns (owner (faces,), SegmentationReport).
 
     vertices (n, 3) welded rest positions; polygons (corners, loop_starts, loop_totals);
     skeleton the bone segments (skeleton.skeleton_from_joints for imported rigs); active (B,)
     bones that may own faces; head_free / tail_free (B,) ends where the control domain is open
-    (default: heads without an active parent, tails without an active child); delta the penalty and threshold length (None:
-    default_delta); locked (faces,) faces that keep locked_owner.
+    (default: heads without an active parent, tails without an active child); delta the penalty
+    and threshold length (None: default_delta); locked (faces,) faces that keep locked_owner;
+    merge: merge stray islands (off only for inspection).
     """
     from .mesh import triangulate_polygons
 
@@ -295,16 +304,6 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     owner[by_clear] = clear_owner[by_clear]
     rest = np.nonzero(todo & ~by_distance & ~by_clear)[0]
     report.by_clear_line = int(by_clear.sum())
-    if len(rest):
-        everywhere = np.ones(b_count, bool)
-        b2, d2, s2, _ = _nearest_candidates(centroids[rest], skeleton, everywhere, everywhere,
-                                            active, CANDIDATES)
-        _, _, clear2, clear_owner2, _ = _penalised(centroids[rest], skeleton, b2, d2, s2,
-                                                   crossings, delta, np.ones(len(rest), bool))
-        ok = np.isfinite(clear2)
-        owner[rest[ok]] = clear_owner2[ok]
-        report.by_clear_line += int(ok.sum())
-        rest = rest[~ok]
     report.by_distance = int(by_distance.sum())
     say(0.6, "geodesic")
     if len(rest):
@@ -315,6 +314,7 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
         owner[locked] = np.asarray(locked_owner)[locked]
     say(0.8, "islands")
     adjacency, _ = face_adjacency(corners, starts, totals, n_faces)
-    owner, report.merged_islands = merge_islands(owner, adjacency, areas, locked)
+    if merge:
+        owner, report.merged_islands = merge_islands(owner, adjacency, areas, locked)
     say(1.0, "segmented")
     return owner, report
