@@ -39,6 +39,10 @@ def parser():
     bench.add_argument("--data", default=None, help="folder of the glTF rigs")
     bench.add_argument("--out", default="out", help="folder for pictures (default: out)")
     bench.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    package = commands.add_parser("package", help="build one extension zip per platform")
+    package.add_argument("--out", required=True, help="folder for the zips")
+    package.add_argument("--platform", action="append", default=None,
+                         help="only this platform (repeatable; default: all four)")
     return p
 
 
@@ -72,6 +76,10 @@ def run(args):
             if not os.path.isdir(data):
                 raise CommandError(f"no rig folder at {data}")
             segmentation_bench.main(data, out_dir=args.out)
+    elif args.command == "package":
+        from . import packaging
+
+        packaging.build(args.out, platforms=tuple(args.platform or packaging.PLATFORMS))
     return 0
 
 

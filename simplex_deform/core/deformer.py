@@ -197,7 +197,7 @@ def bind(
     pinned_parts = set(part[list(constrained)].tolist()) if constrained else set()
     free_parts = [p for p in np.unique(part[tris[:, 0]]) if p not in pinned_parts]
     if free_parts and (energy == "anchor"):
-        anchors = _part_anchors(rest, tris, face_area, part, free_parts)
+        anchors = _part_anchors(rest, tris, face_area, part, free_parts, tri_owner, skeleton)
         for v in anchors:
             constrained[int(v)] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
@@ -268,13 +268,30 @@ def _largest_incident_corner(n, tris, area):
     return best
 
 
-def _part_anchors(rest, tris, area, part, parts):
-    """One anchor per part: the vertex nearest the part's area-weighted centroid."""
+def _bone_depths(skeleton):
+    depth = np.zeros(skeleton.count, dtype=np.int64)
+    for b in range(skeleton.count):
+        p, d = skeleton.parents[b], 0
+        while p >= 0 and d <= skeleton.count:
+            p, d = skeleton.parents[p], d + 1
+        depth[b] = d
+    return depth
+
+
+def _part_anchors(rest, tris, area, part, parts, tri_owner, skeleton):
+    """One anchor per part (choice): the vertex nearest the area centroid of the part's faces
+    owned by its root-most bone, so posing a limb leaves the body where it is."""
     centroids = rest[tris].mean(axis=1)
     tri_part = part[tris[:, 0]]
+    depth = _bone_depths(skeleton) if skeleton is not None else None
     anchors = []
     for p in parts:
         sel = tri_part == p
+        owned = sel & (tri_owner >= 0)
+        if depth is not None and owned.any():
+            root_depth = depth[tri_owner[owned]].min()
+            roots = np.unique(tri_owner[owned][depth[tri_owner[owned]] == root_depth])
+            sel = owned & np.isin(tri_owner, roots)
         c = (centroids[sel] * area[sel, None]).sum(axis=0) / area[sel].sum()
         verts = np.unique(tris[sel])
         dist = np.linalg.norm(rest[verts] - c, axis=1)

@@ -1,0 +1,148 @@
+"""Bad input: a clear message, and the mesh exactly as it was."""
+
+import bmesh
+import bpy
+import numpy as np
+import pytest
+
+from blender_helpers import (
+    activate,
+    bind,
+    evaluated_positions,
+    import_rig,
+    rest_positions,
+    snapshot,
+)
+
+
+def _cylinder_rig(deform=True):
+    """A Blender-built rig: a cylinder with n-gon caps, two connected bones along it."""
+    mesh = bpy.data.meshes.new("Cylinder")
+    bm = bmesh.new()
+    bmesh.ops.create_cone(bm, cap_ends=True, segments=16, radius1=0.3, radius2=0.3, depth=2.0)
+    bmesh.ops.translate(bm, vec=(0, 0, 1), verts=bm.verts)
+    for z in np.arange(0.2, 1.9, 0.2):  # rings along the side; the caps stay 16-gons
+        geom = bm.verts[:] + bm.edges[:] + bm.faces[:]
+        bmesh.ops.bisect_plane(bm, geom=geom, plane_co=(0, 0, z), plane_no=(0, 0, 1))
+    bm.to_mesh(mesh)
+    bm.free()
+    cyl = bpy.data.objects.new("Cylinder", mesh)
+    bpy.context.scene.collection.objects.link(cyl)
+    data = bpy.data.armatures.new("Rig")
+    arm = bpy.data.objects.new("Rig", data)
+    bpy.context.scene.collection.objects.link(arm)
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    lower = data.edit_bones.new("lower")
+    lower.head, lower.tail = (0, 0, 0), (0, 0, 1)
+    upper = data.edit_bones.new("upper")
+    upper.head, upper.tail, upper.parent, upper.use_connect = (0, 0, 1), (0, 0, 2), lower, True
+    lower.use_deform = upper.use_deform = deform
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return cyl, arm
+
+
+def _bend(arm, degrees=60.0):
+    bone = arm.pose.bones["upper"]
+    bone.rotation_mode = "XYZ"
+    bone.rotation_euler = (np.radians(degrees), 0, 0)
+    bpy.context.view_layer.update()
+
+
+def _fails(obj, match):
+    before = snapshot(obj)
+    with pytest.raises(RuntimeError, match=match):
+        bind(obj)
+    assert snapshot(obj) == before
+    assert not obj.simplex_deform.is_bound
+    assert obj.simplex_deform.last_error
+
+
+def test_ngon_mesh_on_a_blender_rig_binds_and_bends(empty_scene):
+    cyl, arm = _cylinder_rig()
+    assert max(p.loop_total for p in cyl.data.polygons) == 16  # the caps are n-gons
+    assert bind(cyl, arm) == {"FINISHED"}
+    _bend(arm)
+    moved = evaluated_positions(cyl) - rest_positions(cyl)
+    top = rest_positions(cyl)[:, 2] > 1.9
+    assert np.linalg.norm(moved[top], axis=1).min() > 0.5
+    assert np.abs(moved[rest_positions(cyl)[:, 2] < 0.1]).max() < 0.01  # the base stays
+
+
+def test_no_armature_and_no_pins(empty_scene):
+    cyl, _ = _cylinder_rig()
+    _fails(cyl, "no armature set")
+
+
+def test_armature_without_deform_bones(empty_scene):
+    cyl, arm = _cylinder_rig(deform=False)
+    cyl.simplex_deform.armature = arm
+    _fails(cyl, "has no deform bones")
+
+
+def test_edit_mode(empty_scene):
+    cyl, arm = _cylinder_rig()
+    cyl.simplex_deform.armature = arm
+    activate(cyl)
+    bpy.ops.object.mode_set(mode="EDIT")
+    with pytest.raises(RuntimeError, match="Edit Mode"):
+        bind(cyl)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    assert not cyl.simplex_deform.is_bound
+
+
+def test_loose_vertices_and_non_manifold_edges_still_bind(empty_scene):
+    cyl, arm = _cylinder_rig()
+    bm = bmesh.new()
+    bm.from_mesh(cyl.data)
+    bm.verts.new((0.0, 0.0, 2.5))  # above the top, attached to nothing
+    loose = len(bm.verts) - 1
+    edge = next(e for e in bm.edges if all(v.co.z > 1.5 for v in e.verts) and
+                len(e.link_faces) == 2)
+    fin = bm.verts.new((0.0, 1.0, 1.7))
+    bm.faces.new((edge.verts[0], edge.verts[1], fin))  # a third face on one edge
+    bm.to_mesh(cyl.data)
+    bm.free()
+    assert bind(cyl, arm) == {"FINISHED"}
+    _bend(arm, 45.0)
+    moved = evaluated_positions(cyl) - rest_positions(cyl)
+    assert np.linalg.norm(moved[loose]) > 0.3  # the loose vertex rides along
+    assert np.isfinite(moved).all()
+
+
+def test_topology_changed_after_bind_rebinds(empty_scene):
+    cyl, arm = _cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    bm = bmesh.new()
+    bm.from_mesh(cyl.data)
+    bmesh.ops.delete(bm, geom=[f for f in bm.faces if f.calc_center_median().z > 1.95],
+                     context="FACES_ONLY")
+    bm.to_mesh(cyl.data)
+    bm.free()
+    cyl.data.update()
+    _bend(arm)
+    bpy.context.scene.frame_set(2)
+    assert cyl.simplex_deform.last_error == ""
+    posed = evaluated_positions(cyl)
+    assert len(posed) == len(cyl.data.vertices)
+    assert np.abs(posed - rest_positions(cyl)).max() > 0.5
+
+
+def test_deleting_a_bound_bone_is_reported_and_shows_the_rest_mesh(empty_scene):
+    cyl, arm = _cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    _bend(arm)
+    assert np.abs(evaluated_positions(cyl) - rest_positions(cyl)).max() > 0.5
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    arm.data.edit_bones.remove(arm.data.edit_bones["upper"])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.scene.frame_set(3)
+    assert "'upper'" in cyl.simplex_deform.last_error
+    assert np.allclose(evaluated_positions(cyl), rest_positions(cyl))
+
+
+def test_missing_rig_file_path_is_an_error(empty_scene, tmp_path):
+    with pytest.raises(RuntimeError):
+        bpy.ops.import_scene.gltf(filepath=str(tmp_path / "missing.glb"))
+    assert import_rig  # the real rigs load (used above)

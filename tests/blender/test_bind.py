@@ -1,0 +1,150 @@
+"""Bind and live deformation on real rigs (DESIGN.md §2), through the installed extension."""
+
+import bpy
+import numpy as np
+import pytest
+
+from blender_helpers import (
+    activate,
+    bind,
+    evaluated_positions,
+    import_rig,
+    rest_positions,
+    snapshot,
+    undo,
+)
+
+
+def _deform_module(extension):
+    import importlib
+
+    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.state")
+
+
+def _face_centroids(obj, positions):
+    mesh = obj.data
+    totals = np.array([p.loop_total for p in mesh.polygons])
+    corners = np.array([lv.vertex_index for lv in mesh.loops])
+    face = np.repeat(np.arange(len(totals)), totals)
+    sums = np.zeros((len(totals), 3))
+    np.add.at(sums, face, positions[corners])
+    return sums / totals[:, None]
+
+
+@pytest.mark.parametrize("rig", ["RiggedFigure", "CesiumMan"])
+def test_bound_rig_follows_its_skeleton_and_survives_save_and_reload(empty_scene, extension,
+                                                                     rig, tmp_path):
+    obj, arm = import_rig(rig)
+    before = snapshot(obj)
+    assert bind(obj, arm) == {"FINISHED"}
+    armature_mods = [m for m in obj.modifiers if m.type == "ARMATURE"]
+    assert armature_mods and not any(m.show_viewport or m.show_render for m in armature_mods)
+    state = _deform_module(extension)
+    binding = state.binding(obj)
+    rest = rest_positions(obj)
+    size = np.linalg.norm(np.ptp(rest, axis=0))
+    frame = 12
+    bpy.context.scene.frame_set(frame)
+    posed = evaluated_positions(obj)
+    assert np.abs(posed - rest).max() > 0.05 * size
+    # Each bone's faces sit near where that bone's own transform puts them.
+    maps = state.bone_transforms(obj, binding)
+    owners = np.empty(len(obj.data.polygons), dtype=np.int32)
+    obj.data.attributes["simplex_bone"].data.foreach_get("value", owners)
+    table = [b.name for b in obj.simplex_deform.bones]
+    index = [binding.bone_names.index(table[o]) for o in owners]
+    c_rest = _face_centroids(obj, rest)
+    c_posed = _face_centroids(obj, posed)
+    m = maps[index]
+    expected = np.einsum("fij,fj->fi", m[:, :, :3], c_rest) + m[:, :, 3]
+    error = np.linalg.norm(c_posed - expected, axis=1) / size
+    assert np.median(error) < 0.02 and np.percentile(error, 95) < 0.08
+    # Save, reopen, frame_set: the same result.
+    path = str(tmp_path / f"{rig}.blend")
+    name = obj.name
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects[name]
+    assert obj.simplex_deform.is_bound
+    bpy.context.scene.frame_set(1)
+    bpy.context.scene.frame_set(frame)
+    assert np.array_equal(evaluated_positions(obj), posed)
+    # Unbind restores the mesh exactly.
+    activate(obj)
+    assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
+    assert snapshot(obj) == before
+
+
+def test_several_meshes_follow_one_armature(empty_scene):
+    obj, arm = import_rig("RiggedSimple")
+    twin = obj.copy()
+    twin.data = obj.data.copy()
+    bpy.context.scene.collection.objects.link(twin)
+    assert bind(obj, arm) == {"FINISHED"} and bind(twin, arm) == {"FINISHED"}
+    bpy.context.scene.frame_set(20)
+    a, b = evaluated_positions(obj), evaluated_positions(twin)
+    assert np.abs(a - rest_positions(obj)).max() > 0.5
+    assert np.allclose(a, b)
+
+
+def test_posing_a_bone_updates_the_mesh_live(empty_scene):
+    obj, arm = import_rig("RiggedSimple")
+    assert bind(obj, arm) == {"FINISHED"}
+    before = evaluated_positions(obj)
+    bone = arm.pose.bones[-1]
+    bone.rotation_mode = "XYZ"
+    bone.rotation_euler = (0.8, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    assert np.abs(evaluated_positions(obj) - before).max() > 0.5
+
+
+def _grid_with_armature(flat=True):
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=20, y_subdivisions=8, size=2.0)
+    plane = bpy.context.object
+    plane.scale = (2.0, 0.5, 1.0)
+    bpy.ops.object.transform_apply(scale=True)
+    if not flat:
+        plane.data.vertices[0].co.z += 0.3
+    arm_data = bpy.data.armatures.new("Arm2D")
+    arm = bpy.data.objects.new("Arm2D", arm_data)
+    bpy.context.scene.collection.objects.link(arm)
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    a = arm_data.edit_bones.new("a")
+    a.head, a.tail = (-2.0, 0, 0), (0.0, 0, 0)
+    b = arm_data.edit_bones.new("b")
+    b.head, b.tail, b.parent, b.use_connect = (0.0, 0, 0), (2.0, 0, 0), a, True
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return plane, arm
+
+
+def test_a_flat_mesh_uses_2d_simplices_unless_forced(empty_scene, extension):
+    plane, arm = _grid_with_armature()
+    state = _deform_module(extension)
+    assert bind(plane, arm) == {"FINISHED"}
+    assert state.binding(plane).deformer.dim == 2
+    arm.pose.bones["b"].rotation_mode = "XYZ"
+    arm.pose.bones["b"].rotation_euler = (0.0, 0.0, 0.6)  # in the plane
+    bpy.context.view_layer.update()
+    posed = evaluated_positions(plane)
+    assert np.abs(posed[:, 2]).max() < 1e-6 and np.abs(posed - rest_positions(plane)).max() > 0.3
+    plane.simplex_deform.force_3d = True
+    assert bind(plane) == {"FINISHED"}
+    assert state.binding(plane).deformer.dim == 3
+
+
+def test_undo_after_bind_restores_the_previous_state(empty_scene):
+    obj, arm = import_rig("RiggedSimple")
+    obj.simplex_deform.armature = arm
+    activate(obj)
+    before = snapshot(obj)
+    bpy.ops.ed.undo_push(message="before bind")
+    assert bind(obj, push_undo=True) == {"FINISHED"}
+    assert obj.simplex_deform.is_bound
+    name = obj.name
+    undo()
+    obj = bpy.data.objects[name]
+    assert not obj.simplex_deform.is_bound
+    assert snapshot(obj) == before
+    bpy.context.scene.frame_set(10)
+    assert obj.simplex_deform.last_error == ""
