@@ -33,6 +33,8 @@ def parser():
                       help="the solver alone on procedural tubes and grids (no bpy)")
     what.add_argument("--segmentation", action="store_true",
                       help="ownership against the rigs' skin weights, with pictures")
+    what.add_argument("--blender", action="store_true",
+                      help="frame time against Blender's Armature modifier, and bind time")
     what.add_argument("--core-case", default=None, help=argparse.SUPPRESS)
     bench.add_argument("--sizes", default=None,
                        help="comma-separated vertex counts (default 1k,10k,50k,100k,200k)")
@@ -76,6 +78,14 @@ def run(args):
             if not os.path.isdir(data):
                 raise CommandError(f"no rig folder at {data}")
             segmentation_bench.main(data, out_dir=args.out)
+        elif args.blender:
+            ensure_registered()
+            from .bench import blender_bench
+
+            rig = os.path.join(args.data or default_data_dir(), "CesiumMan.glb")
+            if not os.path.exists(rig):
+                raise CommandError(f"no CesiumMan.glb at {rig}")
+            blender_bench.main(rig)
     elif args.command == "package":
         from . import packaging
 

@@ -37,6 +37,20 @@ def vertex_group_weights(obj, names):
     return weights
 
 
+def weighted_groups(obj, names):
+    """The names among `names` whose vertex group gives some vertex a weight > 0 (stops as soon
+    as all are found)."""
+    wanted = {g.index: g.name for g in obj.vertex_groups if g.name in names}
+    found = set()
+    for v in obj.data.vertices:
+        for g in v.groups:
+            if g.weight > 0 and g.group in wanted:
+                found.add(wanted.pop(g.group))
+        if not wanted:
+            break
+    return found
+
+
 def read_face_int(mesh, name):
     """A FACE-domain INT attribute as an int64 array, or None when it does not exist."""
     attr = mesh.attributes.get(name)

@@ -75,10 +75,12 @@ def store_owners(obj, owner, bone_names):
     meshdata.write_face_int(obj.data, OWNER, owner)
 
 
-def segment_object(obj, armature, delta=0.0, keep_locked=True, progress=None):
-    """Run segmentation on a mesh object and store it; returns the SegmentationReport."""
-    arrays = scene_data.mesh_arrays(obj)
-    rig = scene_data.rig_arrays(obj, armature, points=arrays.vertices)
+def segment_object(obj, armature, delta=0.0, keep_locked=True, progress=None, arrays=None,
+                   rig=None):
+    """Run segmentation on a mesh object and store it; returns the SegmentationReport.
+    `arrays` / `rig` (scene_data) may be passed when the caller already read them."""
+    arrays = arrays or scene_data.mesh_arrays(obj)
+    rig = rig or scene_data.rig_arrays(obj, armature, points=arrays.vertices)
     if not rig.names:
         raise SimplexDeformError(f"armature '{armature.name}' has no deform bones")
     locked = read_locked(obj.data) if keep_locked else np.zeros(len(obj.data.polygons), bool)

@@ -17,18 +17,27 @@ def crossing_counter(vertices, triangles):
         counts = np.zeros(len(origins), dtype=np.int64)
         vectors = ends - origins
         lengths = np.linalg.norm(vectors, axis=1)
-        for i in np.nonzero(lengths > 2 * eps)[0]:
-            direction = Vector(vectors[i] / lengths[i])
-            start = Vector(origins[i]) + eps * direction
-            remaining = lengths[i] - eps
-            while remaining > 0 and counts[i] < MAX_CROSSINGS:
-                hit = tree.ray_cast(start, direction, remaining)[0]
-                if hit is None:
-                    break
-                counts[i] += 1
-                step = (hit - start).length + eps
+        todo = np.nonzero(lengths > 2 * eps)[0]
+        directions = (vectors[todo] / lengths[todo, None]).tolist()
+        starts = (origins[todo] + eps * vectors[todo] / lengths[todo, None]).tolist()
+        remaining_all = (lengths[todo] - eps).tolist()
+        cast = tree.ray_cast
+        for i, d, o, remaining in zip(todo.tolist(), directions, starts, remaining_all,
+                                      strict=True):
+            hit = cast(o, d, remaining)[0]
+            if hit is None:
+                continue
+            direction = Vector(d)
+            start = Vector(o)
+            n = 0
+            while hit is not None and n < MAX_CROSSINGS:
+                n += 1
+                remaining -= (hit - start).length + eps
                 start = hit + eps * direction
-                remaining -= step
+                if remaining <= 0:
+                    break
+                hit = cast(start, direction, remaining)[0]
+            counts[i] = n
         return counts
 
     return crossings

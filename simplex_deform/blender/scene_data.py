@@ -59,5 +59,5 @@ def _empty_groups(obj, names):
     present = [n in groups for n in names]
     if not any(present):
         return np.zeros(len(names), bool)
-    weights = meshdata.vertex_group_weights(obj, names)
-    return np.array(present) & ~(weights > 0).any(axis=0)
+    used = meshdata.weighted_groups(obj, [n for n, p in zip(names, present, strict=True) if p])
+    return np.array([p and n not in used for n, p in zip(names, present, strict=True)])

@@ -114,7 +114,7 @@ def bind_object(obj, progress=None):
                             "bones that should move the mesh)")
         if not ownership.has_ownership(obj):
             say(0.05, "segmenting")
-            ownership.segment_object(obj, arm, delta=s.delta)
+            ownership.segment_object(obj, arm, delta=s.delta, arrays=arrays, rig=rig_arrays)
             s.bind_added_ownership = True
         owner = ownership.owners_for(obj, names)
     else:
@@ -136,6 +136,7 @@ def bind_object(obj, progress=None):
         rig_arrays.skeleton if rig_arrays is not None else None,
         energy=s.energy.lower(), beta=s.beta, pins=pin_index, pin_drivers=pin_driver,
         external_drivers=external, twist=s.twist, joint_blend=s.joint_blend, dim=dim,
+        phi_dtype="float32",  # the output attribute is float32 (DESIGN.md §2)
         progress=lambda f, text: say(0.1 + 0.85 * f, text),
     )
     seconds = time.perf_counter() - t0

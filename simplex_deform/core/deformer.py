@@ -99,6 +99,7 @@ def bind(
     path="auto",
     solver="auto",
     phi_memory=256 * 2**20,
+    phi_dtype="float64",
     progress=None,
 ):
     """Bind a rest mesh to a skeleton; returns a SimplexDeformer.
@@ -110,6 +111,8 @@ def bind(
     diagonal squared). pins (p,) vertex indices with pin_drivers (p,): PIN_FOLLOWS_BONE or an
     external driver index below `external_drivers`. dim 2 or 3 (None: 2 for a mesh in a z-plane).
     solver: the factorisation backend (factor.py), 'auto' = the fastest installed.
+    phi_dtype: 'float64', or 'float32' to halve Φ's memory traffic when the result is only
+    displayed in float32 (Blender's output attribute); the solve path is always float64.
     """
     t_start = time.perf_counter()
     report = BindReport()
@@ -229,6 +232,9 @@ def bind(
     deformer._factorise(solver)
     report.timings.factorisation = time.perf_counter() - t0
     say(0.7, "choosing the per-frame path")
+    if phi_dtype not in ("float64", "float32"):
+        raise InvalidInputError(f"phi_dtype must be 'float64' or 'float32', got {phi_dtype!r}")
+    deformer.phi_dtype = np.dtype(phi_dtype)
     deformer._choose_path(path, phi_memory)
     report.timings.total = time.perf_counter() - t_start
     say(1.0, "bound")
@@ -317,6 +323,7 @@ class SimplexDeformer:
         self.triangles = triangles
         self.triangle_face = triangle_face
         self.phi = None
+        self.phi_dtype = np.dtype(np.float64)
         self._stride = dim + 1
         self._k_total = drivers.count + external_drivers
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
@@ -393,7 +400,7 @@ class SimplexDeformer:
         if path == "phi":
             if self.phi is None:
                 raise InvalidInputError("the Φ path was not prepared for this bind")
-            xy = self.phi @ theta
+            xy = self.phi @ theta.astype(self.phi.dtype, copy=False)
         else:
             xy = np.empty((len(self.rest), self.dim))
             if len(self.fixed):
@@ -407,7 +414,7 @@ class SimplexDeformer:
     # ---- path choice ------------------------------------------------------------------------
 
     def phi_bytes(self):
-        return 8 * len(self.rest) * self._stride * self._k_total
+        return self.phi_dtype.itemsize * len(self.rest) * self._stride * self._k_total
 
     def _build_phi(self):
         phi = np.empty((len(self.rest), self._stride * self._k_total))
@@ -415,7 +422,7 @@ class SimplexDeformer:
             phi[self.fixed] = self._fixed_map.toarray()
         if len(self.free):
             phi[self.free] = self._factor.solve(self._rhs_map.toarray())
-        self.phi = phi
+        self.phi = phi.astype(self.phi_dtype, copy=False)
 
     def _choose_path(self, path, phi_memory):
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost

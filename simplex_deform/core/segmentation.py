@@ -74,7 +74,10 @@ def _nearest_candidates(points, skeleton, head_free, tail_free, active, k):
         b = min(m, a + CHUNK)
         dist, plain, s = _block_distances(points[a:b], skeleton.heads, skeleton.tails,
                                           head_free, tail_free, active)
-        idx = np.argsort(dist, axis=1)[:, :k]
+        idx = np.argpartition(dist, k - 1, axis=1)[:, :k] if k < dist.shape[1] else \
+            np.tile(np.arange(k), (len(dist), 1))
+        idx = np.take_along_axis(idx, np.argsort(np.take_along_axis(dist, idx, axis=1), axis=1),
+                                 axis=1)
         bones[a:b] = idx
         d_eff[a:b] = np.take_along_axis(dist, idx, axis=1)
         s_out[a:b] = np.take_along_axis(s, idx, axis=1)
@@ -284,14 +287,14 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
 
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     centroids, areas = face_centroids_and_areas(vertices, tris, tri_face, n_faces)
-    if delta is None:
-        delta = default_delta(centroids, skeleton, active)
-    if not np.isfinite(delta) or delta <= 0:
+    if delta is not None and (not np.isfinite(delta) or delta <= 0):
         raise InvalidInputError(f"delta must be a positive length, got {delta}")
-    report.delta = float(delta)
     say(0.1, "distances")
-    bones, d_eff, s, _ = _nearest_candidates(centroids, skeleton, head_free, tail_free, active,
-                                             CANDIDATES)
+    bones, d_eff, s, nearest = _nearest_candidates(centroids, skeleton, head_free, tail_free,
+                                                   active, CANDIDATES)
+    if delta is None:
+        delta = DEFAULT_DELTA_FACTOR * float(np.median(nearest))
+    report.delta = float(delta)
     todo = ~locked
     say(0.3, "crossings")
     best, owner, clear, clear_owner, n_first = _penalised(centroids, skeleton, bones, d_eff, s,

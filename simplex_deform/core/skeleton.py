@@ -153,6 +153,9 @@ def blender_transforms(pose_matrices, rest_matrices, armature_to_mesh):
     return (m @ d @ np.linalg.inv(m))[:, :3, :]
 
 
+LEAF_SAMPLE = 20000  # points used to measure how far the mesh reaches beyond a leaf
+
+
 def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolerance=1e-3):
     """Bone segments from joint positions (DESIGN.md §1.4), for rigs whose tails are guesses.
 
@@ -236,6 +239,7 @@ def _leaf_length(b, heads, tails, direction, active, leaves, points, parents):
     if points is None or len(points) == 0:
         return fallback
     pts = np.asarray(points, dtype=np.float64)
+    pts = pts[:: max(1, len(pts) // LEAF_SAMPLE)]  # a percentile needs no more points
     proj = (pts - heads[b]) @ direction
     ahead = proj > 0
     ray_dist = np.linalg.norm(pts - heads[b] - np.maximum(proj, 0)[:, None] * direction, axis=1)

@@ -2,6 +2,7 @@
 extension zip the way Blender does, enable it and bind a real rig. scipy and cholespy are hidden
 from this Python's own site-packages, so the bundled wheels must provide them. Prints JSON."""
 
+import importlib
 import importlib.machinery
 import json
 import os
@@ -28,9 +29,10 @@ class HideDevelopmentCopies:
 sys.meta_path.insert(0, HideDevelopmentCopies())
 zip_path, rig_path = sys.argv[1], sys.argv[2]
 
-import addon_utils  # noqa: E402
-import bpy  # noqa: E402  (bpy first: it puts Blender's modules on the path)
+import bpy  # noqa: E402
 import numpy as np  # noqa: E402
+
+addon_utils = importlib.import_module("addon_utils")  # on the path once bpy is imported
 
 result = {"user": os.environ.get("BLENDER_USER_RESOURCES")}
 bpy.ops.wm.read_homefile(use_empty=True)

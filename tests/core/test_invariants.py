@@ -117,3 +117,12 @@ def test_every_factorisation_backend_gives_the_same_result(solver, rng):
     deformer = bind(v, t, owner, sk, solver=solver, path="solve")
     assert deformer.report.backend == solver
     assert np.abs(deformer.deform(pose) - reference).max() <= 1e-10 * np.abs(reference).max()
+
+
+def test_float32_phi_is_within_display_precision(rng):
+    v, t, sk, owner = _tube()
+    pose = np.stack([random_rigid(rng), random_rigid(rng)])
+    exact = bind(v, t, owner, sk, path="solve").deform(pose)
+    fast = bind(v, t, owner, sk, path="phi", phi_dtype="float32")
+    assert fast.phi.dtype == np.float32
+    assert np.abs(fast.deform(pose) - exact).max() < 1e-5 * np.abs(exact).max()

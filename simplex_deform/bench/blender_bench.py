@@ -1,0 +1,96 @@
+"""`bench --blender`: frame_set time with Simplex Deform against Blender's Armature modifier on
+the same mesh (its own weights), side by side in one run, on CesiumMan as shipped and subdivided;
+and bind time. Needs the bpy module."""
+
+import time
+
+import numpy as np
+
+FRAMES = 24
+LEVELS = {"as shipped": 0, "~40k": 2, "~150k": 3}  # times each triangle is split in four
+
+
+def prepare(path, level):
+    """Import CesiumMan; merge seam duplicates and split each triangle in four `level` times
+    (weights follow) when level > 0."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=path)
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    obj = max((o for o in bpy.data.objects if o.type == "MESH"), key=lambda o: len(o.vertex_groups))
+    for other in [o for o in bpy.data.objects if o.type == "MESH" and o is not obj]:
+        bpy.data.objects.remove(other)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    if level:
+        import bmesh
+
+        bm = bmesh.new()
+        bm.from_mesh(obj.data)
+        bmesh.ops.remove_doubles(bm, verts=bm.verts, dist=1e-4)
+        for _ in range(level):  # each triangle into four; weights are interpolated
+            bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=1, use_grid_fill=True)
+        bm.to_mesh(obj.data)
+        bm.free()
+    return obj, arm
+
+
+def time_frames(scene, frames):
+    """Median seconds per frame_set over the frames (after one warm-up pass)."""
+    for f in frames[:3]:
+        scene.frame_set(f)
+    times = []
+    for f in frames:
+        t0 = time.perf_counter()
+        scene.frame_set(f)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+SETTINGS = {"defaults": {}, "plain": {"twist": False, "joint_blend": 0.0}}
+
+
+def measure(path, name, level, setting):
+    import bpy
+
+    obj, arm = prepare(path, level)
+    scene = bpy.context.scene
+    start, end = int(scene.frame_start), int(scene.frame_end)
+    frames = list(np.linspace(start, end, FRAMES).astype(int))
+    armature_s = time_frames(scene, frames)
+    s = obj.simplex_deform
+    s.armature = arm
+    for key, value in SETTINGS[setting].items():
+        setattr(s, key, value)
+    bpy.context.view_layer.objects.active = obj
+    t0 = time.perf_counter()
+    result = bpy.ops.simplex_deform.bind()
+    bind_s = time.perf_counter() - t0
+    if result != {"FINISHED"}:
+        raise RuntimeError(s.last_error)
+    from ..blender import state
+
+    report = state.binding(obj).deformer.report
+    simplex_s = time_frames(scene, frames)
+    return {"mesh": name, "setting": setting, "vertices": len(obj.data.vertices),
+            "faces": len(obj.data.polygons), "armature_ms": 1e3 * armature_s,
+            "simplex_ms": 1e3 * simplex_s, "ratio": simplex_s / armature_s,
+            "solve_ms": s.frame_ms, "bind_s": bind_s, "path": report.path,
+            "drivers": report.drivers, "backend": report.backend}
+
+
+def main(path, levels=LEVELS, settings=tuple(SETTINGS), say=print):
+    say("| mesh | settings | vertices | Armature modifier ms/frame | Simplex Deform ms/frame "
+        "| ratio | of which solve+write ms | bind s (incl. segmentation) | path | drivers |")
+    say("|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for name, level in levels.items():
+        for setting in settings:
+            row = measure(path, name, level, setting)
+            rows.append(row)
+            say(f"| CesiumMan {row['mesh']} | {setting} | {row['vertices']} "
+                f"| {row['armature_ms']:.2f} | {row['simplex_ms']:.2f} | {row['ratio']:.2f} "
+                f"| {row['solve_ms']:.2f} | {row['bind_s']:.2f} | {row['path']} "
+                f"| {row['drivers']} |")
+    return rows
