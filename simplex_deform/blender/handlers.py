@@ -15,10 +15,10 @@ def bound_objects(scene):
     return [o for o in scene.objects if o.type == "MESH" and o.simplex_deform.is_bound]
 
 
-def solve(obj):
+def solve(obj, depsgraph=None):
     """Solve one object; failures go to last_error and show the rest mesh, never raise."""
     try:
-        state.solve_object(obj)
+        state.solve_object(obj, depsgraph)
         if obj.simplex_deform.last_error:
             obj.simplex_deform.last_error = ""
     except (SimplexDeformError, ValueError) as error:
@@ -38,8 +38,12 @@ def report_failure(obj, error):
 
 @persistent
 def on_frame_change(scene, depsgraph=None):
-    for obj in bound_objects(scene):
-        solve(obj)
+    objects = bound_objects(scene)
+    for obj in objects:
+        solve(obj, depsgraph)
+    if objects and depsgraph is not None and depsgraph.mode == "RENDER":
+        # A render evaluates its own depsgraph before this handler: re-evaluate what we wrote.
+        depsgraph.update()
 
 
 @persistent
@@ -78,9 +82,9 @@ def on_depsgraph_update(scene, depsgraph):
             except (SimplexDeformError, ValueError) as error:
                 report_failure(obj, error)
                 continue
-            solve(obj)
+            solve(obj, depsgraph)
         elif drivers & moved and obj.name_full not in edited:
-            solve(obj)
+            solve(obj, depsgraph)
 
 
 @persistent

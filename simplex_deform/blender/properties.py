@@ -18,6 +18,18 @@ def _is_armature(_self, obj):
     return obj.type == "ARMATURE"
 
 
+def _rebind(self, context):
+    """A setting the bind depends on changed: re-factorise now (errors go to last_error)."""
+    if not self.is_bound:
+        return
+    from . import handlers, state
+
+    obj = self.id_data
+    state.forget(obj.name_full)
+    depsgraph = context.evaluated_depsgraph_get() if context is not None else None
+    handlers.solve(obj, depsgraph)
+
+
 class SIMPLEX_PG_bone(PropertyGroup):
     """One entry of the bone-name table that the `simplex_bone` face attribute indexes."""
 
@@ -26,10 +38,12 @@ class SIMPLEX_PG_bone(PropertyGroup):
 
 class SIMPLEX_PG_settings(PropertyGroup):
     armature: PointerProperty(
+        update=_rebind,
         name="Armature", type=bpy.types.Object, poll=_is_armature,
         description="The armature whose deform bones drive this mesh",
     )
     energy: EnumProperty(
+        update=_rebind,
         name="Energy",
         items=[
             ("ANCHOR", "Anchored", "Rotations only; one vertex per part follows its bone"),
@@ -38,10 +52,12 @@ class SIMPLEX_PG_settings(PropertyGroup):
         default="ANCHOR",
     )
     beta: FloatProperty(
+        update=_rebind,
         name="β", min=0.0, soft_max=100.0, default=1.0,
         description="Weight of the translation term (dimensionless, scaled by the mesh size)",
     )
     bone_mode: EnumProperty(
+        update=_rebind,
         name="Bone Mode",
         items=[
             ("MATRIX", "Pose Matrices", "Bones' full pose transforms (rotation, roll, scale)"),
@@ -50,23 +66,28 @@ class SIMPLEX_PG_settings(PropertyGroup):
         default="MATRIX",
     )
     twist: BoolProperty(
+        update=_rebind,
         name="Twist Spreading", default=True,
         description="Spread each bone's twist along it instead of at its head (no candy wrapper)",
     )
     joint_blend: FloatProperty(
+        update=_rebind,
         name="Joint Blend", min=0.0, max=0.5, default=0.3, subtype="FACTOR",
         description="Blend rotations across each joint over this fraction of the bone length "
                     "(0 = the paper's hard boundaries)",
     )
     force_3d: BoolProperty(
+        update=_rebind,
         name="Force 3D", default=False,
         description="Use 3D simplices even for a flat mesh in its local XY plane",
     )
     pin_group: StringProperty(
+        update=_rebind,
         name="Pin Group", default="simplex_pins",
         description="Vertex group whose vertices are pinned",
     )
     pin_target: EnumProperty(
+        update=_rebind,
         name="Pin Target",
         items=[
             ("BONE", "Bone", "A pin moves with the bone that owns it"),
@@ -75,7 +96,8 @@ class SIMPLEX_PG_settings(PropertyGroup):
         ],
         default="BONE",
     )
-    pin_object: PointerProperty(name="Pin Object", type=bpy.types.Object)
+    pin_object: PointerProperty(
+        update=_rebind,name="Pin Object", type=bpy.types.Object)
     delta: FloatProperty(
         name="δ", min=0.0, default=0.0, subtype="DISTANCE",
         description="Segmentation penalty per surface crossing and threshold "

@@ -158,7 +158,13 @@ def bind_object(obj, progress=None):
     return deformer.report
 
 
-def bone_transforms(obj, b):
+def _evaluated(obj, depsgraph):
+    """The object as `depsgraph` evaluated it (a render evaluates its own copies and does not
+    write the pose back to the original objects)."""
+    return obj.evaluated_get(depsgraph) if depsgraph is not None else obj
+
+
+def bone_transforms(obj, b, depsgraph=None):
     """(B, 3, 4) bone maps in the mesh's local space for the current pose."""
     import bpy
 
@@ -170,7 +176,8 @@ def bone_transforms(obj, b):
     if missing:
         raise BindError(f"bone '{missing[0]}' of armature '{arm.name}' was renamed or deleted: "
                         "rename it back, or bind again")
-    to_mesh = skel.space_map(*rig.world_matrices(obj, arm))
+    arm = _evaluated(arm, depsgraph)
+    to_mesh = skel.space_map(*rig.world_matrices(_evaluated(obj, depsgraph), arm))
     maps = skel.blender_transforms(rig.pose_matrices(arm, b.bone_names),
                                    rig.rest_matrices(arm, b.bone_names), to_mesh)
     if b.bone_mode == "SEGMENT":
@@ -181,7 +188,7 @@ def bone_transforms(obj, b):
     return maps
 
 
-def external_transforms(obj, b):
+def external_transforms(obj, b, depsgraph=None):
     """(1, 3, 4) pin-target map in the mesh's local space, or None."""
     if not b.deformer.external_drivers:
         return None
@@ -193,11 +200,11 @@ def external_transforms(obj, b):
     if target is None:
         raise BindError(f"the pin object '{b.pin_object}' is gone: set Pin Object and bind again")
     rest = np.array(obj.simplex_deform.pin_object_rest, dtype=np.float64).reshape(4, 4)
-    return skel.object_motion(np.array(obj.matrix_world), rest,
-                              np.array(target.matrix_world))[None]
+    return skel.object_motion(np.array(_evaluated(obj, depsgraph).matrix_world), rest,
+                              np.array(_evaluated(target, depsgraph).matrix_world))[None]
 
 
-def solve_object(obj):
+def solve_object(obj, depsgraph=None):
     """Deform one bound object for the current pose and write the output. Returns seconds.
     Binds first when there is no binding in memory (after load or undo) or the topology changed."""
     if obj.mode == "EDIT":
@@ -208,8 +215,8 @@ def solve_object(obj):
         bind_object(obj)
         b = binding(obj)
     t0 = time.perf_counter()
-    bones = bone_transforms(obj, b) if b.armature else None
-    x = b.deformer.deform(bones, external_transforms(obj, b))
+    bones = bone_transforms(obj, b, depsgraph) if b.armature else None
+    x = b.deformer.deform(bones, external_transforms(obj, b, depsgraph))
     output.write_positions(obj.data, x[b.weld_index])
     seconds = time.perf_counter() - t0
     obj.simplex_deform.frame_ms = 1e3 * seconds

@@ -63,8 +63,11 @@ class Drivers:
         return len(self.owner)
 
 
-def face_parameters(skeleton, centroids, owner, settings):
-    """Each face's t along its owner, and its blend neighbour and side (rest geometry)."""
+def face_parameters(skeleton, centroids, owner, settings, t_range=None):
+    """Each face's t along its owner, and its blend neighbour and side (rest geometry).
+
+    t_range (lo, hi) per face, from its corners: a face overlapping a blend band blends even
+    when its centroid lies outside it (coarse meshes with faces longer than the band)."""
     m = len(owner)
     t = np.ones(m)
     neighbour = np.full(m, -1, dtype=np.int64)
@@ -80,7 +83,8 @@ def face_parameters(skeleton, centroids, owner, settings):
         return t, neighbour, side
     connected = skeleton.connected_to_parent()
     parents = skeleton.parents
-    u_head = np.where(owned & connected[np.maximum(owner, 0)], t / jb, np.inf)
+    t_lo, t_hi = (t, t) if t_range is None else t_range
+    u_head = np.where(owned & connected[np.maximum(owner, 0)], t_lo / jb, np.inf)
     u_tail = np.full(m, np.inf)
     tail_child = np.full(m, -1, dtype=np.int64)
     children = np.nonzero(connected)[0]
@@ -92,7 +96,7 @@ def face_parameters(skeleton, centroids, owner, settings):
         dist = np.stack([_segment_distance(centroids[faces], skeleton.heads[k], skeleton.tails[k])
                          for k in kids], axis=1)
         tail_child[faces] = kids[np.argmin(dist, axis=1)]
-        u_tail[faces] = (1.0 - t[faces]) / jb
+        u_tail[faces] = (1.0 - t_hi[faces]) / jb
     head = (u_head < 1.0) & (u_head <= u_tail)
     tail = (u_tail < 1.0) & ~head
     neighbour[head] = parents[owner[head]]
@@ -141,12 +145,16 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face):
     """Drivers for faces (owner per face, blend side from its centroid) and the weights of the
     given points (each belonging to face point_face[p], usually its simplex points)."""
     owner = np.asarray(owner, dtype=np.int64)
-    _, neighbour, side = face_parameters(skeleton, centroids, owner, settings)
     p_owner = owner[point_face]
     t = np.ones(len(points))
     if skeleton is not None and (p_owner >= 0).any():
         sel = p_owner >= 0
         t[sel] = point_parameters(skeleton, points[sel], p_owner[sel])
+    t_lo = np.full(len(owner), np.inf)
+    t_hi = np.full(len(owner), -np.inf)
+    np.minimum.at(t_lo, point_face, t)
+    np.maximum.at(t_hi, point_face, t)
+    _, neighbour, side = face_parameters(skeleton, centroids, owner, settings, (t_lo, t_hi))
     if settings.levels is None:
         weights = sp.identity(len(points), format="csr")
         return Drivers(p_owner, neighbour[point_face], side[point_face], t, weights)
