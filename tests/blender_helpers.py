@@ -2,6 +2,7 @@
 
 import pathlib
 
+import bmesh
 import bpy
 import numpy as np
 
@@ -71,3 +72,32 @@ def snapshot(obj):
         attrs[(a.name, a.domain, a.data_type)] = buf.tobytes()
     mods = [(m.name, m.type, m.show_viewport, m.show_render) for m in obj.modifiers]
     return rest_positions(obj).tobytes(), attrs, mods, len(mesh.polygons), len(mesh.loops)
+
+
+def cylinder_rig(deform=True, connected=True):
+    """A Blender-built rig: a cylinder with n-gon caps, two bones along it (the upper one
+    connected to the lower unless `connected` is False, so that it can be moved)."""
+    mesh = bpy.data.meshes.new("Cylinder")
+    bm = bmesh.new()
+    bmesh.ops.create_cone(bm, cap_ends=True, segments=16, radius1=0.3, radius2=0.3, depth=2.0)
+    bmesh.ops.translate(bm, vec=(0, 0, 1), verts=bm.verts)
+    for z in np.arange(0.2, 1.9, 0.2):  # rings along the side; the caps stay 16-gons
+        geom = bm.verts[:] + bm.edges[:] + bm.faces[:]
+        bmesh.ops.bisect_plane(bm, geom=geom, plane_co=(0, 0, z), plane_no=(0, 0, 1))
+    bm.to_mesh(mesh)
+    bm.free()
+    cyl = bpy.data.objects.new("Cylinder", mesh)
+    bpy.context.scene.collection.objects.link(cyl)
+    data = bpy.data.armatures.new("Rig")
+    arm = bpy.data.objects.new("Rig", data)
+    bpy.context.scene.collection.objects.link(arm)
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    lower = data.edit_bones.new("lower")
+    lower.head, lower.tail = (0, 0, 0), (0, 0, 1)
+    upper = data.edit_bones.new("upper")
+    upper.head, upper.tail, upper.parent = (0, 0, 1), (0, 0, 2), lower
+    upper.use_connect = connected
+    lower.use_deform = upper.use_deform = deform
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return cyl, arm

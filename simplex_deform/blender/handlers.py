@@ -12,18 +12,24 @@ _render_lock = {}  # scene name -> use_lock_interface before the render started
 
 
 def bound_objects(scene):
-    return [o for o in scene.objects if o.type == "MESH" and o.simplex_deform.is_bound]
+    """Bound meshes the live solve drives (a baked one plays its point cache instead)."""
+    return [o for o in scene.objects if o.type == "MESH" and o.simplex_deform.is_bound
+            and not o.simplex_deform.baked]
+
+
+def forget_self_writes(obj):
+    _self_written.discard(obj.name_full)
 
 
 def solve(obj, depsgraph=None):
     """Solve one object; failures go to last_error and show the rest mesh, never raise."""
     try:
-        state.solve_object(obj, depsgraph)
+        if state.solve_object(obj, depsgraph) is not None:
+            _self_written.add(obj.name_full)
         if obj.simplex_deform.last_error:
             obj.simplex_deform.last_error = ""
     except (SimplexDeformError, ValueError) as error:
         report_failure(obj, error)
-    _self_written.add(obj.name_full)
 
 
 def report_failure(obj, error):
@@ -48,33 +54,28 @@ def on_frame_change(scene, depsgraph=None):
 
 @persistent
 def on_depsgraph_update(scene, depsgraph):
-    """Re-solve meshes whose armature, pin object or own transform changed (posing, moving);
-    re-bind a mesh whose rest data or settings changed (checked by fingerprint)."""
+    """Re-solve meshes whose armature, pin objects, shape keys or own transform changed
+    (posing, moving; a solve whose inputs did not change writes nothing); re-bind a mesh whose
+    rest data or settings changed (checked by fingerprint)."""
     if bpy.app.is_job_running("RENDER"):
         return
-    moved = set()
+    updated = set()
     edited = set()
     for update in depsgraph.updates:
-        obj = update.id if isinstance(update.id, bpy.types.Object) else None
-        if obj is None:
-            continue
-        name = obj.original.name_full if obj.original else obj.name_full
-        if update.is_updated_geometry and obj.type == "MESH":
-            if name in _self_written:
-                _self_written.discard(name)
+        id_ = update.id
+        original = getattr(id_, "original", None) or id_
+        updated.add(original.name_full)
+        if isinstance(id_, bpy.types.Object) and id_.type == "MESH" and \
+                update.is_updated_geometry:
+            if original.name_full in _self_written:
+                _self_written.discard(original.name_full)
             else:
-                edited.add(name)
-        if update.is_updated_transform or update.is_updated_geometry:
-            moved.add(name)
-    if not moved and not edited:
+                edited.add(original.name_full)
+    if not updated:
         return
     for obj in bound_objects(scene):
-        s = obj.simplex_deform
-        drivers = {obj.name_full}
-        if s.armature is not None:
-            drivers.add(s.armature.name_full)
-        if s.pin_object is not None:
-            drivers.add(s.pin_object.name_full)
+        if not (_inputs_of(obj) & updated):
+            continue
         if obj.name_full in edited and obj.mode != "EDIT":
             try:
                 if state.is_stale(obj):
@@ -82,9 +83,19 @@ def on_depsgraph_update(scene, depsgraph):
             except (SimplexDeformError, ValueError) as error:
                 report_failure(obj, error)
                 continue
-            solve(obj, depsgraph)
-        elif drivers & moved and obj.name_full not in edited:
-            solve(obj, depsgraph)
+        solve(obj, depsgraph)
+
+
+def _inputs_of(obj):
+    """Names of the data-blocks a bound object's solve reads."""
+    s = obj.simplex_deform
+    names = {obj.name_full, obj.data.name_full}
+    if obj.data.shape_keys is not None:
+        names.add(obj.data.shape_keys.name_full)
+    for other in (s.armature, s.pin_object, *(h.object for h in s.hooks)):
+        if other is not None:
+            names.add(other.name_full)
+    return names
 
 
 @persistent

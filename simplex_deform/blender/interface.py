@@ -40,10 +40,23 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         col.prop(s, "pin_target")
         if s.pin_target == "OBJECT":
             col.prop(s, "pin_object")
+        if obj.mode == "EDIT":
+            row = col.row(align=True)
+            row.operator("simplex_deform.pin", text="Pin")
+            row.operator("simplex_deform.unpin", text="Unpin")
+        for index, hook in enumerate(s.hooks):
+            row = col.row(align=True)
+            row.prop_search(hook, "group", obj, "vertex_groups", text="Hook")
+            row.prop(hook, "object", text="")
+            row.operator("simplex_deform.hook_remove", text="", icon="X").index = index
+        col.operator("simplex_deform.hook_add", icon="ADD")
         row = layout.row(align=True)
         row.scale_y = 1.3
         row.operator("simplex_deform.bind", text="Re-bind" if s.is_bound else "Bind")
         row.operator("simplex_deform.unbind")
+        row = layout.row()
+        row.enabled = s.is_bound
+        row.operator("simplex_deform.bake", icon="FILE_CACHE")
         box = layout.box()
         if s.is_bound:
             box.label(text=f"Bound: {s.status_faces} faces, {s.status_bones} bones",
@@ -51,18 +64,33 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
             box.label(text=f"Bind {s.bind_seconds:.2f} s, frame {s.frame_ms:.1f} ms")
         else:
             box.label(text="Not bound")
+        if s.baked:
+            box.label(text=f"Playing the point cache {s.bake_path}", icon="FILE_CACHE")
         if s.last_error:
             box.label(text=s.last_error, icon="ERROR")
 
 
+def draw_vertex_menu(self, context):
+    """Pin / Unpin in the edit-mode vertex menus."""
+    layout = self.layout
+    layout.separator()
+    layout.operator("simplex_deform.pin")
+    layout.operator("simplex_deform.unpin")
+
+
 CLASSES = (SIMPLEX_PT_deform,)
+MENUS = ("VIEW3D_MT_edit_mesh_context_menu", "VIEW3D_MT_edit_mesh_vertices")
 
 
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
+    for menu in MENUS:
+        getattr(bpy.types, menu).append(draw_vertex_menu)
 
 
 def unregister():
+    for menu in MENUS:
+        getattr(bpy.types, menu).remove(draw_vertex_menu)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

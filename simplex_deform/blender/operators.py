@@ -38,7 +38,7 @@ class SIMPLEX_OT_bind(bpy.types.Operator):
         had_ownership = bool(ownership.has_ownership(obj))
         try:
             with Progress(context, "Simplex Deform: bind") as progress:
-                report = state.bind_object(obj, progress)
+                report = state.bind_object(obj, progress, record_rest=True)
             output.add_modifier(obj)
             state.disable_armature_modifiers(obj)
             state.solve_object(obj)
@@ -191,6 +191,132 @@ class SIMPLEX_OT_set_energy(bpy.types.Operator):
         return {"FINISHED"}
 
 
+def _edit_pin_group(obj, pin):
+    """Selected vertices join (pin) or leave (unpin) the pin group; returns how many."""
+    name = obj.simplex_deform.pin_group or "simplex_pins"
+    obj.simplex_deform.pin_group = name
+    group = obj.vertex_groups.get(name) or obj.vertex_groups.new(name=name)
+    bm = bmesh.from_edit_mesh(obj.data)
+    layer = bm.verts.layers.deform.verify()
+    count = 0
+    for v in bm.verts:
+        if not v.select:
+            continue
+        weights = v[layer]
+        if pin:
+            weights[group.index] = 1.0
+            count += 1
+        elif group.index in weights:
+            del weights[group.index]
+            count += 1
+    bmesh.update_edit_mesh(obj.data)
+    return count
+
+
+class SIMPLEX_OT_pin(bpy.types.Operator):
+    """Pin the selected vertices (they join the pin group); re-factorises on leaving Edit Mode"""
+
+    bl_idname = "simplex_deform.pin"
+    bl_label = "Pin Vertices"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.mode == "EDIT"
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        count = _edit_pin_group(obj, pin=True)
+        self.report({"INFO"}, f"{count} vertices pinned (group '{obj.simplex_deform.pin_group}')")
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_unpin(bpy.types.Operator):
+    """Unpin the selected vertices (they leave the pin group)"""
+
+    bl_idname = "simplex_deform.unpin"
+    bl_label = "Unpin Vertices"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.mode == "EDIT"
+
+    def execute(self, context):
+        count = _edit_pin_group(_mesh_object(context), pin=False)
+        self.report({"INFO"}, f"{count} vertices unpinned")
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_hook_add(bpy.types.Operator):
+    """Add a hook: the vertices of a vertex group follow an object"""
+
+    bl_idname = "simplex_deform.hook_add"
+    bl_label = "Add Hook"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_object(context) is not None
+
+    def execute(self, context):
+        _mesh_object(context).simplex_deform.hooks.add()
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_hook_remove(bpy.types.Operator):
+    """Remove a hook"""
+
+    bl_idname = "simplex_deform.hook_remove"
+    bl_label = "Remove Hook"
+    bl_options = {"REGISTER", "UNDO"}
+
+    index: bpy.props.IntProperty()
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and len(obj.simplex_deform.hooks) > 0
+
+    def execute(self, context):
+        obj = _mesh_object(context)
+        obj.simplex_deform.hooks.remove(self.index)
+        if obj.simplex_deform.is_bound:
+            state.forget(obj.name_full)
+        return {"FINISHED"}
+
+
+class SIMPLEX_OT_bake(bpy.types.Operator):
+    """Bake the scene's frame range to a PC2 point cache read by a Mesh Cache modifier, so the
+    file renders and exports without the extension"""
+
+    bl_idname = "simplex_deform.bake"
+    bl_label = "Bake to Point Cache"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH", default="")
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.simplex_deform.is_bound and obj.mode != "EDIT"
+
+    def execute(self, context):
+        from . import bake
+
+        obj = _mesh_object(context)
+        try:
+            with Progress(context, "Simplex Deform: bake") as progress:
+                path, frames = bake.bake_object(context.scene, obj, self.filepath or None,
+                                                progress)
+        except (SimplexDeformError, ValueError, OSError) as error:
+            return _fail(self, obj, error)
+        self.report({"INFO"}, f"Baked {frames} frames to {path}")
+        return {"FINISHED"}
+
+
 CLASSES = (
     SIMPLEX_OT_bind,
     SIMPLEX_OT_unbind,
@@ -198,6 +324,11 @@ CLASSES = (
     SIMPLEX_OT_assign_faces,
     SIMPLEX_OT_show_segments,
     SIMPLEX_OT_set_energy,
+    SIMPLEX_OT_pin,
+    SIMPLEX_OT_unpin,
+    SIMPLEX_OT_hook_add,
+    SIMPLEX_OT_hook_remove,
+    SIMPLEX_OT_bake,
 )
 
 

@@ -79,6 +79,11 @@ def write_positions(mesh, positions):
     attr.data.foreach_set("vector", np.ascontiguousarray(positions, dtype=np.float32).ravel())
 
 
+def has_positions(mesh):
+    attr = mesh.attributes.get(POSITIONS)
+    return attr is not None and len(attr.data) == len(mesh.vertices)
+
+
 def clear_positions(mesh):
     """Show the rest mesh: remove the attribute (the node group then changes nothing)."""
     attr = mesh.attributes.get(POSITIONS)

@@ -30,10 +30,25 @@ def _rebind(self, context):
     handlers.solve(obj, depsgraph)
 
 
+def _rebind_owner(self, context):
+    """A hook changed: re-factorise the object that owns it."""
+    obj = self.id_data
+    if obj is not None and getattr(obj, "simplex_deform", None) is not None:
+        _rebind(obj.simplex_deform, context)
+
+
 class SIMPLEX_PG_bone(PropertyGroup):
     """One entry of the bone-name table that the `simplex_bone` face attribute indexes."""
 
     name: StringProperty(name="Bone")
+
+
+class SIMPLEX_PG_hook(PropertyGroup):
+    """More pins: the vertices of `group` follow `object` (a hook)."""
+
+    group: StringProperty(name="Group", update=_rebind_owner)
+    object: PointerProperty(name="Object", type=bpy.types.Object, update=_rebind_owner)
+    rest_matrix: FloatVectorProperty(size=16)  # the object's world matrix at bind
 
 
 class SIMPLEX_PG_settings(PropertyGroup):
@@ -103,6 +118,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
         description="Segmentation penalty per surface crossing and threshold "
                     "(0 = automatic: twice the median face-to-skeleton distance)",
     )
+    hooks: CollectionProperty(type=SIMPLEX_PG_hook)
     bones: CollectionProperty(type=SIMPLEX_PG_bone)
     # Status (written by the extension, shown read-only).
     is_bound: BoolProperty(name="Bound", default=False)
@@ -113,11 +129,14 @@ class SIMPLEX_PG_settings(PropertyGroup):
     last_error: StringProperty(name="Last Error", default="")
     # Armature modifiers bind turned off, "\t"-joined.
     disabled_modifiers: StringProperty(default="")
+    baked: BoolProperty(default=False)  # a Mesh Cache modifier plays the baked result
+    bake_path: StringProperty(name="Point Cache", subtype="FILE_PATH", default="",
+                              options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
     pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind
 
 
-CLASSES = (SIMPLEX_PG_bone, SIMPLEX_PG_settings)
+CLASSES = (SIMPLEX_PG_bone, SIMPLEX_PG_hook, SIMPLEX_PG_settings)
 
 
 def register():

@@ -15,7 +15,7 @@ from ..core import skeleton as skel
 from ..core.deformer import PIN_FOLLOWS_BONE, bind
 from ..core.errors import SimplexDeformError
 from ..core.mesh import is_planar_xy
-from . import meshdata, output, ownership, rig, scene_data
+from . import meshdata, output, ownership, rig, scene_data, shape_keys
 
 
 class BindError(SimplexDeformError):
@@ -28,12 +28,14 @@ class Binding:
     weld_index: np.ndarray
     bone_names: list
     armature: str | None
-    pin_object: str | None
-    pin_target: str
+    externals: list  # per external driver: ('REST' | 'OBJECT', object name, rest world matrix)
     bone_mode: str
     fingerprint: str
     n_vertices: int
     n_polygons: int
+    shape_keys: object = None  # shapes.ShapeKeys, or None
+    vertex_bone: np.ndarray | None = None  # per original vertex, the bone carrying its offset
+    last_inputs: bytes | None = None  # hash of the last solve's inputs (pose, pins, keys)
 
 
 _BINDINGS = {}  # object name -> Binding
@@ -51,10 +53,29 @@ def forget(obj_name):
     _BINDINGS.pop(obj_name, None)
 
 
+@dataclass
+class PinSet:
+    group: str
+    target: str  # 'BONE', 'REST' or 'OBJECT'
+    target_object: object  # bpy Object or None
+    holder: object  # the PropertyGroup whose rest matrix this set records
+
+
+def pin_sets(obj):
+    """The main pin group and the hooks, in order (a vertex in several belongs to the first)."""
+    s = obj.simplex_deform
+    sets = [PinSet(s.pin_group, s.pin_target, s.pin_object, s)] if s.pin_group else []
+    sets += [PinSet(h.group, "OBJECT", h.object, h) for h in s.hooks if h.group]
+    return sets
+
+
 def _pin_members(obj):
-    settings = obj.simplex_deform
-    return meshdata.vertex_group_members(obj, settings.pin_group) if settings.pin_group else \
-        np.zeros(0, dtype=np.int64)
+    """Members (original vertex indices) of each pin set."""
+    return [meshdata.vertex_group_members(obj, p.group) for p in pin_sets(obj)]
+
+
+def _rest_attribute(holder):
+    return "pin_object_rest" if hasattr(holder, "pin_object_rest") else "rest_matrix"
 
 
 def fingerprint(obj):
@@ -76,9 +97,10 @@ def fingerprint(obj):
         h.update(("\t".join(names) + arm.name).encode())
         h.update(heads.tobytes() + tails.tobytes() + parents.tobytes())
     h.update(repr((s.energy, round(s.beta, 12), s.bone_mode, s.twist, round(s.joint_blend, 12),
-                   s.force_3d, s.pin_group, s.pin_target,
-                   s.pin_object.name if s.pin_object else "")).encode())
-    h.update(_pin_members(obj).tobytes())
+                   s.force_3d)).encode())
+    for pin_set, members in zip(pin_sets(obj), _pin_members(obj), strict=True):
+        target = pin_set.target_object.name if pin_set.target_object else ""
+        h.update(repr((pin_set.group, pin_set.target, target)).encode() + members.tobytes())
     return h.hexdigest()
 
 
@@ -91,20 +113,59 @@ def check_bindable(obj):
         raise BindError(f"'{obj.name}' has no faces to deform")
 
 
-def bind_object(obj, progress=None):
-    """Bind (segmenting first when the mesh has no ownership); returns the BindReport."""
+BIND_COUNT = [0]  # binds done in this session (tests check settings re-factorise only once)
+
+
+def _pins(obj, arrays, has_armature, record_rest):
+    """Pinned welded vertices, their drivers, and the external drivers (kind, object, rest)."""
+    pins, drivers, externals, taken = [], [], [], set()
+    rest_driver = None
+    for pin_set, members in zip(pin_sets(obj), _pin_members(obj), strict=True):
+        welded = [int(v) for v in np.unique(arrays.weld_index[members]) if int(v) not in taken]
+        if not welded:
+            continue
+        taken.update(welded)
+        if pin_set.target == "BONE":
+            if not has_armature:
+                raise BindError(f"pins in '{pin_set.group}' follow their bone, but no armature "
+                                "is set: choose an armature or another Pin Target")
+            driver = PIN_FOLLOWS_BONE
+        elif pin_set.target == "REST":
+            if rest_driver is None:
+                rest_driver = len(externals)
+                externals.append(("REST", None, None))
+            driver = rest_driver
+        else:
+            target = pin_set.target_object
+            if target is None:
+                raise BindError(f"pins in '{pin_set.group}' follow an object, but none is set")
+            name = _rest_attribute(pin_set.holder)
+            rest = np.array(getattr(pin_set.holder, name), dtype=np.float64).reshape(4, 4)
+            if record_rest or not rest.any():
+                rest = np.array(target.matrix_world, dtype=np.float64)
+                setattr(pin_set.holder, name, rest.ravel().tolist())
+            driver = len(externals)
+            externals.append(("OBJECT", target.name, rest))
+        pins += welded
+        drivers += [driver] * len(welded)
+    return np.array(pins, dtype=np.int64), np.array(drivers, dtype=np.int64), externals
+
+
+def bind_object(obj, progress=None, record_rest=False):
+    """Bind (segmenting first when the mesh has no ownership); returns the BindReport.
+    record_rest: take the hook objects' current placement as their rest (an explicit bind)."""
     say = progress or (lambda fraction, text: None)
     check_bindable(obj)
     s = obj.simplex_deform
     arm = s.armature
-    pins = _pin_members(obj)
-    if arm is None and not (len(pins) and s.pin_target == "OBJECT" and s.pin_object):
+    say(0.0, "reading the mesh")
+    arrays = scene_data.mesh_arrays(obj)
+    pins, pin_driver, externals = _pins(obj, arrays, arm is not None, record_rest)
+    if arm is None and not externals:
         raise BindError(
             f"'{obj.name}' has no armature set: choose an armature, or pin vertices "
             f"(group '{s.pin_group}') to a target object"
         )
-    say(0.0, "reading the mesh")
-    arrays = scene_data.mesh_arrays(obj)
     names, rig_arrays = [], None
     if arm is not None:
         rig_arrays = scene_data.rig_arrays(obj, arm, points=arrays.vertices)
@@ -119,36 +180,29 @@ def bind_object(obj, progress=None):
         owner = ownership.owners_for(obj, names)
     else:
         owner = np.full(len(obj.data.polygons), -1, dtype=np.int64)
-    pin_index = np.unique(arrays.weld_index[pins]) if len(pins) else np.zeros(0, np.int64)
-    external = 0
-    if s.pin_target == "BONE" or not len(pin_index):
-        pin_driver = np.full(len(pin_index), PIN_FOLLOWS_BONE)
-    else:
-        if s.pin_target == "OBJECT" and s.pin_object is None:
-            raise BindError("Pin Target is Object, but no pin object is set")
-        pin_driver = np.zeros(len(pin_index), dtype=np.int64)
-        external = 1
+    keys = shape_keys.read_shape_keys(obj)  # checks they can be carried (raises BindError)
     dim = 3 if s.force_3d or not is_planar_xy(arrays.vertices) else 2
     say(0.1, "factorising")
     t0 = time.perf_counter()
     deformer = bind(
         arrays.vertices, arrays.polygons, owner,
         rig_arrays.skeleton if rig_arrays is not None else None,
-        energy=s.energy.lower(), beta=s.beta, pins=pin_index, pin_drivers=pin_driver,
-        external_drivers=external, twist=s.twist, joint_blend=s.joint_blend, dim=dim,
+        energy=s.energy.lower(), beta=s.beta, pins=pins, pin_drivers=pin_driver,
+        external_drivers=len(externals), twist=s.twist, joint_blend=s.joint_blend, dim=dim,
         phi_dtype="float32",  # the output attribute is float32 (DESIGN.md §2)
         progress=lambda f, text: say(0.1 + 0.85 * f, text),
     )
     seconds = time.perf_counter() - t0
+    BIND_COUNT[0] += 1
     _BINDINGS[obj.name_full] = Binding(
         deformer=deformer, weld_index=arrays.weld_index, bone_names=names,
-        armature=arm.name if arm else None,
-        pin_object=s.pin_object.name if (external and s.pin_target == "OBJECT") else None,
-        pin_target=s.pin_target, bone_mode=s.bone_mode, fingerprint=fingerprint(obj),
+        armature=arm.name if arm else None, externals=externals,
+        bone_mode=s.bone_mode, fingerprint=fingerprint(obj),
         n_vertices=len(obj.data.vertices), n_polygons=len(obj.data.polygons),
+        shape_keys=keys,
+        vertex_bone=shape_keys.vertex_bones(deformer, arrays.weld_index, owner)
+        if keys is not None else None,
     )
-    if external and s.pin_target == "OBJECT":
-        s.pin_object_rest = [x for row in np.array(s.pin_object.matrix_world) for x in row]
     s.is_bound = True
     s.status_faces = len(obj.data.polygons)
     s.status_bones = len(names)
@@ -189,24 +243,29 @@ def bone_transforms(obj, b, depsgraph=None):
 
 
 def external_transforms(obj, b, depsgraph=None):
-    """(1, 3, 4) pin-target map in the mesh's local space, or None."""
-    if not b.deformer.external_drivers:
+    """(E, 3, 4) pin-target maps in the mesh's local space, or None."""
+    if not b.externals:
         return None
-    if b.pin_target == "REST":
-        return skel.identity_transforms(1)
     import bpy
 
-    target = bpy.data.objects.get(b.pin_object or "")
-    if target is None:
-        raise BindError(f"the pin object '{b.pin_object}' is gone: set Pin Object and bind again")
-    rest = np.array(obj.simplex_deform.pin_object_rest, dtype=np.float64).reshape(4, 4)
-    return skel.object_motion(np.array(_evaluated(obj, depsgraph).matrix_world), rest,
-                              np.array(_evaluated(target, depsgraph).matrix_world))[None]
+    mesh_world = np.array(_evaluated(obj, depsgraph).matrix_world, dtype=np.float64)
+    maps = []
+    for kind, name, rest in b.externals:
+        if kind == "REST":
+            maps.append(np.eye(3, 4))
+            continue
+        target = bpy.data.objects.get(name)
+        if target is None:
+            raise BindError(f"the pin object '{name}' is gone: set the pin object and bind again")
+        world = np.array(_evaluated(target, depsgraph).matrix_world, dtype=np.float64)
+        maps.append(skel.object_motion(mesh_world, rest, world))
+    return np.stack(maps)
 
 
 def solve_object(obj, depsgraph=None):
-    """Deform one bound object for the current pose and write the output. Returns seconds.
-    Binds first when there is no binding in memory (after load or undo) or the topology changed."""
+    """Deform one bound object for the current pose and write the output. Returns seconds, or
+    None when nothing it reads changed since the last solve (nothing is written). Binds first
+    when there is no binding in memory (after load or undo) or the topology changed."""
     if obj.mode == "EDIT":
         return 0.0
     b = binding(obj)
@@ -216,8 +275,17 @@ def solve_object(obj, depsgraph=None):
         b = binding(obj)
     t0 = time.perf_counter()
     bones = bone_transforms(obj, b, depsgraph) if b.armature else None
-    x = b.deformer.deform(bones, external_transforms(obj, b, depsgraph))
-    output.write_positions(obj.data, x[b.weld_index])
+    externals = external_transforms(obj, b, depsgraph)
+    weights = shape_keys.key_weights(b.shape_keys, obj, depsgraph)
+    inputs = hashlib.blake2b(b"".join(
+        a.tobytes() for a in (bones, externals, weights) if a is not None)).digest()
+    if inputs == b.last_inputs and output.has_positions(obj.data):
+        return None
+    x = b.deformer.deform(bones, externals)[b.weld_index]
+    if weights is not None and weights.any() and bones is not None:
+        x += shape_keys.carried_offsets(b.shape_keys, weights, bones, b.vertex_bone)
+    b.last_inputs = inputs
+    output.write_positions(obj.data, x)
     seconds = time.perf_counter() - t0
     obj.simplex_deform.frame_ms = 1e3 * seconds
     return seconds
@@ -239,6 +307,9 @@ def unbind_object(obj):
             mod.show_viewport = True
             mod.show_render = True
     s.disabled_modifiers = ""
+    from . import bake
+
+    bake.remove_bake(obj)
     if s.bind_added_ownership:
         for attr_name in (ownership.OWNER,):
             attr = obj.data.attributes.get(attr_name)

@@ -8,38 +8,12 @@ import pytest
 from blender_helpers import (
     activate,
     bind,
+    cylinder_rig,
     evaluated_positions,
     import_rig,
     rest_positions,
     snapshot,
 )
-
-
-def _cylinder_rig(deform=True):
-    """A Blender-built rig: a cylinder with n-gon caps, two connected bones along it."""
-    mesh = bpy.data.meshes.new("Cylinder")
-    bm = bmesh.new()
-    bmesh.ops.create_cone(bm, cap_ends=True, segments=16, radius1=0.3, radius2=0.3, depth=2.0)
-    bmesh.ops.translate(bm, vec=(0, 0, 1), verts=bm.verts)
-    for z in np.arange(0.2, 1.9, 0.2):  # rings along the side; the caps stay 16-gons
-        geom = bm.verts[:] + bm.edges[:] + bm.faces[:]
-        bmesh.ops.bisect_plane(bm, geom=geom, plane_co=(0, 0, z), plane_no=(0, 0, 1))
-    bm.to_mesh(mesh)
-    bm.free()
-    cyl = bpy.data.objects.new("Cylinder", mesh)
-    bpy.context.scene.collection.objects.link(cyl)
-    data = bpy.data.armatures.new("Rig")
-    arm = bpy.data.objects.new("Rig", data)
-    bpy.context.scene.collection.objects.link(arm)
-    activate(arm)
-    bpy.ops.object.mode_set(mode="EDIT")
-    lower = data.edit_bones.new("lower")
-    lower.head, lower.tail = (0, 0, 0), (0, 0, 1)
-    upper = data.edit_bones.new("upper")
-    upper.head, upper.tail, upper.parent, upper.use_connect = (0, 0, 1), (0, 0, 2), lower, True
-    lower.use_deform = upper.use_deform = deform
-    bpy.ops.object.mode_set(mode="OBJECT")
-    return cyl, arm
 
 
 def _bend(arm, degrees=60.0):
@@ -59,7 +33,7 @@ def _fails(obj, match):
 
 
 def test_ngon_mesh_on_a_blender_rig_binds_and_bends(empty_scene):
-    cyl, arm = _cylinder_rig()
+    cyl, arm = cylinder_rig()
     assert max(p.loop_total for p in cyl.data.polygons) == 16  # the caps are n-gons
     assert bind(cyl, arm) == {"FINISHED"}
     _bend(arm)
@@ -70,18 +44,18 @@ def test_ngon_mesh_on_a_blender_rig_binds_and_bends(empty_scene):
 
 
 def test_no_armature_and_no_pins(empty_scene):
-    cyl, _ = _cylinder_rig()
+    cyl, _ = cylinder_rig()
     _fails(cyl, "no armature set")
 
 
 def test_armature_without_deform_bones(empty_scene):
-    cyl, arm = _cylinder_rig(deform=False)
+    cyl, arm = cylinder_rig(deform=False)
     cyl.simplex_deform.armature = arm
     _fails(cyl, "has no deform bones")
 
 
 def test_edit_mode(empty_scene):
-    cyl, arm = _cylinder_rig()
+    cyl, arm = cylinder_rig()
     cyl.simplex_deform.armature = arm
     activate(cyl)
     bpy.ops.object.mode_set(mode="EDIT")
@@ -92,7 +66,7 @@ def test_edit_mode(empty_scene):
 
 
 def test_loose_vertices_and_non_manifold_edges_still_bind(empty_scene):
-    cyl, arm = _cylinder_rig()
+    cyl, arm = cylinder_rig()
     bm = bmesh.new()
     bm.from_mesh(cyl.data)
     bm.verts.new((0.0, 0.0, 2.5))  # above the top, attached to nothing
@@ -111,7 +85,7 @@ def test_loose_vertices_and_non_manifold_edges_still_bind(empty_scene):
 
 
 def test_topology_changed_after_bind_rebinds(empty_scene):
-    cyl, arm = _cylinder_rig()
+    cyl, arm = cylinder_rig()
     assert bind(cyl, arm) == {"FINISHED"}
     bm = bmesh.new()
     bm.from_mesh(cyl.data)
@@ -129,7 +103,7 @@ def test_topology_changed_after_bind_rebinds(empty_scene):
 
 
 def test_deleting_a_bound_bone_is_reported_and_shows_the_rest_mesh(empty_scene):
-    cyl, arm = _cylinder_rig()
+    cyl, arm = cylinder_rig()
     assert bind(cyl, arm) == {"FINISHED"}
     _bend(arm)
     assert np.abs(evaluated_positions(cyl) - rest_positions(cyl)).max() > 0.5

@@ -1,0 +1,105 @@
+"""Baking (DESIGN.md §2): the scene's frame range to a PC2 point cache read by Blender's own
+Mesh Cache modifier, so a file renders and exports without the extension."""
+
+import os
+
+import bpy
+import numpy as np
+
+from ..core.errors import SimplexDeformError
+from . import handlers, output
+
+CACHE_MODIFIER = "Simplex Deform Cache"
+PC2_MAGIC = b"POINTCACHE2\0"
+
+
+class BakeError(SimplexDeformError):
+    """The bake cannot be written (no file path, missing folder)."""
+
+
+def default_path(obj):
+    if not bpy.data.filepath:
+        raise BakeError("save the .blend first, or give a file path for the point cache")
+    return bpy.path.abspath(f"//{bpy.path.clean_name(obj.name)}.pc2")
+
+
+PC2_HEADER = np.dtype([("magic", "S12"), ("version", "<i4"), ("points", "<i4"),
+                       ("start", "<f4"), ("rate", "<f4"), ("samples", "<i4")])
+
+
+def write_pc2(path, frames, start, step):
+    """PC2: a 32-byte header, then float32 (x, y, z) per point per sample."""
+    frames = np.ascontiguousarray(frames, dtype="<f4")
+    samples, points, _ = frames.shape
+    header = np.array([(PC2_MAGIC, 1, points, float(start), float(step), samples)],
+                      dtype=PC2_HEADER)
+    with open(path, "wb") as f:
+        f.write(header.tobytes())
+        f.write(frames.tobytes())
+
+
+def read_pc2(path):
+    """(start, rate, frames (samples, points, 3)) of a PC2 file."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    if raw[:12] != PC2_MAGIC:
+        raise BakeError(f"{path} is not a PC2 point cache")
+    head = np.frombuffer(raw[: PC2_HEADER.itemsize], dtype=PC2_HEADER)[0]
+    data = np.frombuffer(raw[PC2_HEADER.itemsize:], dtype="<f4")
+    return float(head["start"]), float(head["rate"]), data.reshape(head["samples"],
+                                                                 head["points"], 3)
+
+
+def bake_object(scene, obj, filepath=None, progress=None):
+    """Solve every frame of the scene's range, write the PC2, add the Mesh Cache modifier and
+    turn the live output off. Returns (path, frame count)."""
+    say = progress or (lambda fraction, text: None)
+    path = bpy.path.abspath(filepath) if filepath else default_path(obj)
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        raise BakeError(f"the folder {folder} does not exist")
+    live = output.find_modifier(obj)
+    cache = obj.modifiers.get(CACHE_MODIFIER)
+    if cache is not None:  # baking again: evaluate the live result, not the old cache
+        obj.modifiers.remove(cache)
+    if live is not None:
+        live.show_viewport = live.show_render = True
+    obj.simplex_deform.baked = False
+    frames = list(range(scene.frame_start, scene.frame_end + 1, scene.frame_step))
+    current = scene.frame_current
+    positions = np.empty((len(frames), len(obj.data.vertices), 3), dtype=np.float32)
+    for k, frame in enumerate(frames):
+        scene.frame_set(frame)
+        error = obj.simplex_deform.last_error
+        if error:
+            raise BakeError(f"frame {frame}: {error}")
+        attr = obj.data.attributes[output.POSITIONS]
+        attr.data.foreach_get("vector", positions[k].ravel())
+        say((k + 1) / len(frames), f"frame {frame}")
+    write_pc2(path, positions, frames[0], scene.frame_step)
+    cache = obj.modifiers.new(CACHE_MODIFIER, "MESH_CACHE")
+    cache.cache_format = "PC2"
+    cache.filepath = bpy.path.relpath(path) if bpy.data.filepath else path
+    cache.time_mode = "FRAME"
+    cache.play_mode = "SCENE"
+    cache.frame_start = frames[0]
+    cache.frame_scale = 1.0 / scene.frame_step
+    cache.deform_mode = "OVERWRITE"
+    cache.interpolation = "LINEAR"
+    cache.forward_axis, cache.up_axis = "POS_Y", "POS_Z"
+    obj.modifiers.move(list(obj.modifiers).index(cache), 0)
+    if live is not None:
+        live.show_viewport = live.show_render = False
+    obj.simplex_deform.baked = True
+    obj.simplex_deform.bake_path = cache.filepath
+    scene.frame_set(current)
+    handlers.forget_self_writes(obj)
+    return path, len(frames)
+
+
+def remove_bake(obj):
+    cache = obj.modifiers.get(CACHE_MODIFIER)
+    if cache is not None:
+        obj.modifiers.remove(cache)
+    obj.simplex_deform.baked = False
+    obj.simplex_deform.bake_path = ""
