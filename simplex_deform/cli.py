@@ -35,6 +35,8 @@ def parser():
                       help="ownership against the rigs' skin weights, with pictures")
     what.add_argument("--blender", action="store_true",
                       help="frame time against Blender's Armature modifier, and bind time")
+    what.add_argument("--quality", action="store_true",
+                      help="deformation quality against the Armature modifier, with pictures")
     what.add_argument("--core-case", default=None, help=argparse.SUPPRESS)
     bench.add_argument("--sizes", default=None,
                        help="comma-separated vertex counts (default 1k,10k,50k,100k,200k)")
@@ -78,6 +80,12 @@ def run(args):
             if not os.path.isdir(data):
                 raise CommandError(f"no rig folder at {data}")
             segmentation_bench.main(data, out_dir=args.out)
+        elif args.quality:
+            ensure_registered()
+            from .bench import quality_bench
+
+            quality_bench.main(args.data or default_data_dir(), out_dir=args.out,
+                               json_path=args.json)
         elif args.blender:
             ensure_registered()
             from .bench import blender_bench

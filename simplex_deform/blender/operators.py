@@ -39,6 +39,9 @@ class SIMPLEX_OT_bind(bpy.types.Operator):
         try:
             with Progress(context, "Simplex Deform: bind") as progress:
                 report = state.bind_object(obj, progress, record_rest=True)
+            from . import bake
+
+            bake.remove_bake(obj)  # binding again means live output: a stale bake would hide it
             output.add_modifier(obj)
             state.disable_armature_modifiers(obj)
             state.solve_object(obj)

@@ -49,6 +49,7 @@ def add_modifier(obj):
         mod = obj.modifiers.new(MODIFIER, "NODES")
         mod.node_group = node_group()
         mod.show_in_editmode = False
+    mod.show_viewport = mod.show_render = True
     index = list(obj.modifiers).index(mod)
     if index != 0:
         obj.modifiers.move(index, 0)

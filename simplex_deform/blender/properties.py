@@ -87,7 +87,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     joint_blend: FloatProperty(
         update=_rebind,
-        name="Joint Blend", min=0.0, max=0.5, default=0.3, subtype="FACTOR",
+        name="Joint Blend", min=0.0, max=0.5, default=0.5, subtype="FACTOR",
         description="Blend rotations across each joint over this fraction of the bone length "
                     "(0 = the paper's hard boundaries)",
     )

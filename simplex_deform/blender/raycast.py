@@ -41,3 +41,16 @@ def crossing_counter(vertices, triangles):
         return counts
 
     return crossings
+
+
+def self_intersections(vertices, triangles):
+    """Pairs of triangles of one surface that intersect, not counting neighbours that share a
+    vertex (DESIGN.md §3, BVHTree.overlap)."""
+    tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(), epsilon=0.0)
+    pairs = np.array(tree.overlap(tree), dtype=np.int64).reshape(-1, 2)
+    pairs = pairs[pairs[:, 0] < pairs[:, 1]]
+    if not len(pairs):
+        return 0
+    a, b = triangles[pairs[:, 0]], triangles[pairs[:, 1]]
+    shared = (a[:, :, None] == b[:, None, :]).any(axis=(1, 2))
+    return int(np.count_nonzero(~shared))
