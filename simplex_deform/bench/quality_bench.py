@@ -289,7 +289,7 @@ def run_animations(data_dir, out_dir, say):
         if rig == "CesiumMan" and out_dir:
             middle = frames[len(frames) // 2]
             path = os.path.join(out_dir, "quality_cesiumman.png")
-            triptych(case, lambda f=middle: scene.frame_set(f), path)
+            triptych(case, lambda f=middle, s=scene: s.frame_set(f), path)
             say(f"picture: {path}")
             plot = os.path.join(out_dir, "quality_cesiumman_volume.png")
             volume_plot(curves, plot)
