@@ -27,22 +27,55 @@ def parser():
     p = argparse.ArgumentParser(prog="python -m simplex_deform",
                                 description="Simplex Deform, headless.")
     commands = p.add_subparsers(dest="command", required=True)
+
+    demo = commands.add_parser("demo", help="build, bind and render the demo creature")
+    demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
+
+    bind = commands.add_parser("bind", help="import or open a file, bind, save a .blend")
+    bind.add_argument("input", help=".blend, .glb, .gltf or .fbx")
+    bind.add_argument("--mesh", help="the mesh to bind (default: every mesh skinned to the "
+                                     "armature)")
+    bind.add_argument("--armature", help="the armature (default: the only one)")
+    bind.add_argument("--energy", choices=["anchor", "beta"], help="energy (default: anchor)")
+    bind.add_argument("--beta", type=float, help="β for the beta energy (default 1)")
+    bind.add_argument("--pins", help="vertex group of pinned vertices")
+    bind.add_argument("--pin-target", choices=["bone", "rest", "object"])
+    bind.add_argument("--pin-object", help="object the pins follow (--pin-target object)")
+    bind.add_argument("--bone-mode", choices=["matrix", "segment"])
+    bind.add_argument("--twist", action=argparse.BooleanOptionalAction, default=None,
+                      help="twist spreading (default on)")
+    bind.add_argument("--joint-blend", type=float, help="joint blend band, 0..0.5 (default 0.5)")
+    bind.add_argument("--out", required=True, help="the .blend to write")
+
+    bake = commands.add_parser("bake", help="bake the bound meshes of a .blend to PC2 caches")
+    bake.add_argument("input", help="a .blend with bound meshes")
+    bake.add_argument("--frames", help="A:B (default: the scene's range)")
+    bake.add_argument("--pc2", help="the cache file (default: next to the .blend)")
+
+    render = commands.add_parser("render", help="render frames of a .blend to PNGs")
+    render.add_argument("input", help="a .blend")
+    render.add_argument("--frames", help="A:B (default: the scene's range)")
+    render.add_argument("--out", required=True, help="folder for frame_####.png")
+    render.add_argument("--engine", choices=["workbench", "file"], default="workbench",
+                        help="Workbench (default), or the engine saved in the file")
+
     bench = commands.add_parser("bench", help="benchmarks (speed, memory, quality)")
     what = bench.add_mutually_exclusive_group(required=True)
     what.add_argument("--core", action="store_true",
                       help="the solver alone on procedural tubes and grids (no bpy)")
     what.add_argument("--segmentation", action="store_true",
                       help="ownership against the rigs' skin weights, with pictures")
-    what.add_argument("--blender", action="store_true",
-                      help="frame time against Blender's Armature modifier, and bind time")
     what.add_argument("--quality", action="store_true",
                       help="deformation quality against the Armature modifier, with pictures")
+    what.add_argument("--blender", action="store_true",
+                      help="frame time against Blender's Armature modifier, and bind time")
     what.add_argument("--core-case", default=None, help=argparse.SUPPRESS)
     bench.add_argument("--sizes", default=None,
                        help="comma-separated vertex counts (default 1k,10k,50k,100k,200k)")
     bench.add_argument("--data", default=None, help="folder of the glTF rigs")
     bench.add_argument("--out", default="out", help="folder for pictures (default: out)")
     bench.add_argument("--json", default=None, help="also write the rows to this JSON file")
+
     package = commands.add_parser("package", help="build one extension zip per platform")
     package.add_argument("--out", required=True, help="folder for the zips")
     package.add_argument("--platform", action="append", default=None,
@@ -60,51 +93,111 @@ def ensure_registered():
         register()
 
 
-def run(args):
+def _bind_settings(args):
+    def upper(value):
+        return value.upper() if value else None
+
+    return {"energy": upper(args.energy), "beta": args.beta, "pin_group": args.pins,
+            "pin_target": upper(args.pin_target), "bone_mode": upper(args.bone_mode),
+            "twist": args.twist, "joint_blend": args.joint_blend}
+
+
+def run(args, say=print):
     if args.command == "bench":
-        if args.core_case:
-            from .bench import core_bench
-
-            core_bench.case_main(args.core_case)
-        elif args.core:
-            from .bench import core_bench
-
-            sizes = (tuple(int(float(s)) for s in args.sizes.split(","))
-                     if args.sizes else core_bench.SIZES)
-            core_bench.main(sizes=sizes, json_path=args.json)
-        elif args.segmentation:
-            ensure_registered()
-            from .bench import segmentation_bench
-
-            data = args.data or default_data_dir()
-            if not os.path.isdir(data):
-                raise CommandError(f"no rig folder at {data}")
-            segmentation_bench.main(data, out_dir=args.out)
-        elif args.quality:
-            ensure_registered()
-            from .bench import quality_bench
-
-            quality_bench.main(args.data or default_data_dir(), out_dir=args.out,
-                               json_path=args.json)
-        elif args.blender:
-            ensure_registered()
-            from .bench import blender_bench
-
-            rig = os.path.join(args.data or default_data_dir(), "CesiumMan.glb")
-            if not os.path.exists(rig):
-                raise CommandError(f"no CesiumMan.glb at {rig}")
-            blender_bench.main(rig)
-    elif args.command == "package":
+        return run_bench(args)
+    if args.command == "package":
         from . import packaging
 
         packaging.build(args.out, platforms=tuple(args.platform or packaging.PLATFORMS))
+        return 0
+    ensure_registered()
+    from .blender import commands
+
+    if args.command == "demo":
+        from .blender import demo
+
+        demo.run(args.out, say)
+    elif args.command == "bind":
+        if os.path.splitext(args.out)[1].lower() != ".blend":
+            raise CommandError(f"--out must be a .blend file, got {args.out}")
+        commands.load(args.input)
+        armature = commands.find_armature(args.armature)
+        meshes = commands.find_meshes(armature, args.mesh)
+        settings = _bind_settings(args)
+        if args.pin_object:
+            import bpy
+
+            target = bpy.data.objects.get(args.pin_object)
+            if target is None:
+                raise CommandError(f"no object named '{args.pin_object}'")
+            settings["pin_object"] = target
+        commands.bind_meshes(meshes, armature, settings, say)
+        say(f"saved {commands.save(args.out)}")
+    elif args.command == "bake":
+        if not args.input.lower().endswith(".blend"):
+            raise CommandError(f"bake needs a .blend file, got {args.input}")
+        commands.load(args.input)
+        commands.bake_file(args.frames, args.pc2, say)
+        say(f"saved {commands.save(args.input)}")
+    elif args.command == "render":
+        if not args.input.lower().endswith(".blend"):
+            raise CommandError(f"render needs a .blend file, got {args.input}")
+        commands.load(args.input)
+        engine = "WORKBENCH" if args.engine == "workbench" else "FILE"
+        paths = commands.render_file(args.frames, args.out, engine, say)
+        say(f"wrote {len(paths)} frames to {os.path.abspath(args.out)}")
     return 0
 
 
-def main(argv=None):
-    args = parser().parse_args(argv)
+def run_bench(args):
+    if args.core_case:
+        from .bench import core_bench
+
+        core_bench.case_main(args.core_case)
+    elif args.core:
+        from .bench import core_bench
+
+        sizes = (tuple(int(float(s)) for s in args.sizes.split(","))
+                 if args.sizes else core_bench.SIZES)
+        core_bench.main(sizes=sizes, json_path=args.json)
+    else:
+        ensure_registered()
+        data = args.data or default_data_dir()
+        if not os.path.isdir(data):
+            raise CommandError(f"no rig folder at {data}")
+        if args.segmentation:
+            from .bench import segmentation_bench
+
+            segmentation_bench.main(data, out_dir=args.out)
+        elif args.quality:
+            from .bench import quality_bench
+
+            quality_bench.main(data, out_dir=args.out, json_path=args.json)
+        elif args.blender:
+            from .bench import blender_bench
+
+            rig = os.path.join(data, "CesiumMan.glb")
+            if not os.path.exists(rig):
+                raise CommandError(f"no CesiumMan.glb in {data}")
+            blender_bench.main(rig)
+    return 0
+
+
+def main(argv=None, prog=None):
+    p = parser()
+    if prog:
+        p.prog = prog
+    args = p.parse_args(argv)
     try:
         return run(args)
     except (SimplexDeformError, OSError) as error:
         print(f"simplex_deform: error: {error}", file=sys.stderr)
         return 1
+
+
+def blender_command(argv):
+    """`blender -c simplex_deform ...` (registered with bpy.utils.register_cli_command)."""
+    try:
+        return main(list(argv), prog="blender -c simplex_deform")
+    except SystemExit as done:  # argparse --help or a usage error
+        return int(done.code or 0)

@@ -1,0 +1,154 @@
+"""Headless commands behind the command line (cli.py): open or import a file, bind, bake,
+render. Errors are SimplexDeformError with one clear line."""
+
+import os
+
+import bpy
+
+from ..core.errors import SimplexDeformError
+from . import bake, render
+
+IMPORTERS = {".glb": "gltf", ".gltf": "gltf", ".fbx": "fbx"}
+
+
+class CommandError(SimplexDeformError):
+    """A bad input to a headless command."""
+
+
+def load(path):
+    """Open a .blend, or import a .glb / .gltf / .fbx into an empty scene."""
+    if not os.path.isfile(path):
+        raise CommandError(f"no such file: {path}")
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".blend":
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path))
+        return
+    if ext not in IMPORTERS:
+        raise CommandError(f"unsupported format '{ext}': use .blend, .glb, .gltf or .fbx")
+    bpy.ops.wm.read_homefile(use_empty=True)
+    if IMPORTERS[ext] == "fbx":
+        import addon_utils
+
+        addon_utils.enable("io_scene_fbx", default_set=False)
+        bpy.ops.import_scene.fbx(filepath=os.path.abspath(path))
+    else:
+        bpy.ops.import_scene.gltf(filepath=os.path.abspath(path))
+
+
+def find_armature(name=None):
+    armatures = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
+    if name:
+        match = [o for o in armatures if o.name == name]
+        if not match:
+            raise CommandError(f"no armature named '{name}' (found: "
+                               f"{', '.join(o.name for o in armatures) or 'none'})")
+        return match[0]
+    if not armatures:
+        raise CommandError("the file has no armature: give --armature or add one")
+    if len(armatures) > 1:
+        raise CommandError(f"several armatures ({', '.join(o.name for o in armatures)}): "
+                           "choose one with --armature")
+    return armatures[0]
+
+
+def find_meshes(armature, name=None):
+    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+    if name:
+        match = [o for o in meshes if o.name == name]
+        if not match:
+            raise CommandError(f"no mesh named '{name}' (found: "
+                               f"{', '.join(o.name for o in meshes) or 'none'})")
+        return match
+    skinned = [o for o in meshes if any(m.type == "ARMATURE" and m.object == armature
+                                        for m in o.modifiers) or o.parent == armature]
+    skinned = [o for o in skinned if len(o.data.polygons)]
+    if not skinned:
+        raise CommandError(f"no mesh is skinned to '{armature.name}': give --mesh")
+    return skinned
+
+
+def bind_meshes(meshes, armature, settings, say=print):
+    """Bind each mesh with the given settings (names of Object.simplex_deform properties)."""
+    lines = []
+    for obj in meshes:
+        s = obj.simplex_deform
+        s.armature = armature
+        for key, value in settings.items():
+            if value is not None:
+                setattr(s, key, value)
+        bpy.context.view_layer.objects.active = obj
+        try:
+            result = bpy.ops.simplex_deform.bind()
+        except RuntimeError:
+            result = {"CANCELLED"}
+        if result != {"FINISHED"}:
+            raise CommandError(f"'{obj.name}': {s.last_error or 'bind failed'}")
+        lines.append(f"bound '{obj.name}': {s.status_faces} faces, {s.status_bones} bones, "
+                     f"{s.bind_seconds:.2f} s")
+        say(lines[-1])
+    return lines
+
+
+def parse_frames(text, scene):
+    if not text:
+        return scene.frame_start, scene.frame_end
+    try:
+        a, b = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise CommandError(f"frames must look like A:B, got '{text}'") from None
+    if b < a:
+        raise CommandError(f"frames {text}: the end comes before the start")
+    return a, b
+
+
+def bound_meshes():
+    meshes = [o for o in bpy.context.scene.objects
+              if o.type == "MESH" and o.simplex_deform.is_bound]
+    if not meshes:
+        raise CommandError("no mesh in this file is bound: run bind first")
+    return meshes
+
+
+def bake_file(frames=None, pc2=None, say=print):
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = parse_frames(frames, scene)
+    meshes = bound_meshes()
+    if pc2 and len(meshes) > 1:
+        raise CommandError("--pc2 names one file, but several meshes are bound")
+    for obj in meshes:
+        path, count = bake.bake_object(
+            scene, obj, pc2, lambda f, text, n=obj.name: say(f"bake {n}: {int(100 * f)}% {text}"))
+        say(f"baked '{obj.name}': {count} frames to {path}")
+
+
+def render_file(frames, out_dir, engine="WORKBENCH", say=print):
+    scene = bpy.context.scene
+    start, end = parse_frames(frames, scene)
+    bound = bound_meshes()
+    os.makedirs(out_dir, exist_ok=True)
+    if engine == "WORKBENCH":
+        render.workbench(scene, resolution=(640, 480))
+    if scene.camera is None:
+        render.frame_camera(scene, bound, direction=(0.6, 1.0, -0.35), margin=0.9)
+    scene.frame_start, scene.frame_end, scene.frame_step = start, end, 1
+    scene.render.filepath = os.path.join(os.path.abspath(out_dir), "frame_")
+    scene.render.image_settings.file_format = "PNG"
+    say(f"rendering frames {start}..{end} with {scene.render.engine}")
+    bpy.ops.render.render(animation=True)
+    paths = [scene.render.frame_path(frame=f) for f in range(start, end + 1)]
+    missing = [p for p in paths if not os.path.exists(p)]
+    if missing:
+        raise CommandError(f"the render did not write {missing[0]}")
+    for obj in bound:
+        if obj.simplex_deform.last_error:
+            raise CommandError(f"'{obj.name}': {obj.simplex_deform.last_error}")
+    return paths
+
+
+def save(path):
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise CommandError(f"the folder {folder} does not exist")
+    bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(path))
+    return os.path.abspath(path)
+

@@ -1,0 +1,102 @@
+"""The command line (python -m simplex_deform), run as a user would, in fresh processes."""
+
+import pathlib
+import subprocess
+import sys
+import time
+
+import bpy
+import numpy as np
+import pytest
+
+from blender_helpers import DATA
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def run(*args, cwd=None):
+    done = subprocess.run([sys.executable, "-m", "simplex_deform", *map(str, args)],
+                          cwd=cwd or ROOT, capture_output=True, text=True, timeout=600)
+    return done.returncode, done.stdout, done.stderr
+
+
+def pixels(path):
+    img = bpy.data.images.load(str(path), check_existing=False)
+    try:
+        px = np.empty(len(img.pixels), dtype=np.float32)
+        img.pixels.foreach_get(px)
+        return px
+    finally:
+        bpy.data.images.remove(img)
+
+
+def test_demo_writes_posed_frames_and_a_blend_in_under_a_minute(tmp_path, extension):
+    t0 = time.perf_counter()
+    code, out, err = run("demo", "--out", tmp_path / "demo")
+    assert code == 0, err
+    assert time.perf_counter() - t0 < 60
+    frames = sorted((tmp_path / "demo").glob("frame_*.png"))
+    assert len(frames) == 6 and (tmp_path / "demo" / "demo_strip.png").exists()
+    assert (tmp_path / "demo" / "demo.blend").exists()
+    assert "demo_strip.png" in out and "demo.blend" in out
+    first = pixels(frames[0])
+    assert all(np.abs(pixels(f) - first).max() > 0.2 for f in frames[1:])
+
+
+def test_bind_a_gltf_then_render_three_different_frames(tmp_path, extension):
+    blend = tmp_path / "cesium.blend"
+    code, out, err = run("bind", DATA / "CesiumMan.glb", "--out", blend)
+    assert code == 0, err
+    assert "bound 'Cesium_Man': 4672 faces, 19 bones" in out
+    code, out, err = run("render", blend, "--frames", "1:3", "--out", tmp_path / "frames")
+    assert code == 0, err
+    frames = sorted((tmp_path / "frames").glob("frame_*.png"))
+    assert [f.name for f in frames] == ["frame_0001.png", "frame_0002.png", "frame_0003.png"]
+    a, b, c = (pixels(f) for f in frames)
+    assert np.abs(a - b).max() > 0.2 and np.abs(b - c).max() > 0.2 and np.abs(a - c).max() > 0.2
+
+
+def test_bake_writes_a_point_cache_and_saves(tmp_path, extension):
+    blend = tmp_path / "simple.blend"
+    assert run("bind", DATA / "RiggedSimple.glb", "--out", blend)[0] == 0
+    code, out, err = run("bake", blend, "--frames", "1:20")
+    assert code == 0, err
+    assert "20 frames" in out
+    caches = list(tmp_path.glob("*.pc2"))
+    assert len(caches) == 1 and caches[0].stat().st_size == 32 + 20 * 160 * 12
+
+
+@pytest.mark.parametrize("args, message", [
+    (("bind", "missing.glb", "--out", "x.blend"), "no such file: missing.glb"),
+    (("bind", DATA / "ATTRIBUTION.md", "--out", "x.blend"), "unsupported format '.md'"),
+    (("bind", DATA / "RiggedSimple.glb", "--mesh", "Nope", "--out", "x.blend"),
+     "no mesh named 'Nope'"),
+    (("bind", DATA / "RiggedSimple.glb", "--armature", "Nope", "--out", "x.blend"),
+     "no armature named 'Nope'"),
+    (("bind", DATA / "RiggedSimple.glb", "--out", "x.txt"), "--out must be a .blend file"),
+    (("render", "missing.blend", "--out", "frames"), "no such file: missing.blend"),
+    (("bake", DATA / "RiggedSimple.glb"), "bake needs a .blend file"),
+])
+def test_bad_input_exits_non_zero_with_one_line(tmp_path, args, message, extension):
+    code, _, err = run(*args, cwd=tmp_path)
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("simplex_deform: error:") and message in lines[-1]
+
+
+def test_a_file_with_nothing_bound_is_an_error(tmp_path, extension):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    path = tmp_path / "empty.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, _, err = run("render", path, "--out", tmp_path / "frames")
+    assert code == 1 and "no mesh in this file is bound" in err
+
+
+def test_the_blender_command_is_the_same_implementation(extension, capsys):
+    from importlib import import_module
+
+    cli = import_module(extension.__name__ + ".simplex_deform.cli")
+    blender_layer = import_module(extension.__name__ + ".simplex_deform.blender")
+    assert blender_layer._cli  # registered as `blender -c simplex_deform`
+    assert cli.blender_command(["render", "missing.blend", "--out", "x"]) == 1
+    assert "no such file: missing.blend" in capsys.readouterr().err
