@@ -15,12 +15,9 @@ def prepare(path, level):
     (weights follow) when level > 0."""
     import bpy
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=path)
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    obj = max((o for o in bpy.data.objects if o.type == "MESH"), key=lambda o: len(o.vertex_groups))
-    for other in [o for o in bpy.data.objects if o.type == "MESH" and o is not obj]:
-        bpy.data.objects.remove(other)
+    from ..blender.commands import import_skinned
+
+    obj, arm = import_skinned(path)
     bpy.context.view_layer.objects.active = obj
     obj.select_set(True)
     if level:
@@ -56,8 +53,9 @@ def measure(path, name, level, setting):
 
     obj, arm = prepare(path, level)
     scene = bpy.context.scene
-    start, end = int(scene.frame_start), int(scene.frame_end)
-    frames = list(np.linspace(start, end, FRAMES).astype(int))
+    action = arm.animation_data.action if arm.animation_data else None
+    start, end = action.frame_range if action else (scene.frame_start, scene.frame_end)
+    frames = [int(f) for f in np.linspace(start, end, FRAMES)]  # every frame a new pose
     armature_s = time_frames(scene, frames)
     s = obj.simplex_deform
     s.armature = arm

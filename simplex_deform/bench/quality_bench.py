@@ -149,14 +149,10 @@ def two_bone_tube():
 def rigged_simple(path):
     """RiggedSimple with each triangle split in four twice (its weights interpolated)."""
     import bmesh
-    import bpy
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=path)
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    obj = max((o for o in bpy.data.objects if o.type == "MESH"), key=lambda o: len(o.vertex_groups))
-    for other in [o for o in bpy.data.objects if o.type == "MESH" and o is not obj]:
-        bpy.data.objects.remove(other)
+    from ..blender.commands import import_skinned
+
+    obj, arm = import_skinned(path)
     if arm.animation_data is not None:
         arm.animation_data.action = None  # the poses are set by hand
     for pb in arm.pose.bones:
@@ -256,14 +252,10 @@ def run_animations(data_dir, out_dir, say):
     import bpy
 
     rows, curves = [], {}
+    from ..blender.commands import import_skinned
+
     for rig in ANIMATED:
-        bpy.ops.wm.read_homefile(use_empty=True)
-        bpy.ops.import_scene.gltf(filepath=os.path.join(data_dir, f"{rig}.glb"))
-        arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-        obj = max((o for o in bpy.data.objects if o.type == "MESH"),
-                  key=lambda o: len(o.vertex_groups))
-        for other in [o for o in bpy.data.objects if o.type == "MESH" and o is not obj]:
-            bpy.data.objects.remove(other)
+        obj, arm = import_skinned(os.path.join(data_dir, f"{rig}.glb"))
         scene = bpy.context.scene
         action = arm.animation_data.action if arm.animation_data else None
         start, end = (action.frame_range if action is not None else

@@ -43,29 +43,23 @@ def scores(owner, reference, areas, parents):
     return agree, gross
 
 
-def measure_rig(path, delta_factor=seg.DEFAULT_DELTA_FACTOR):
-    import bpy
-
+def measure_rig(path):
     from ..blender import meshdata, raycast, scene_data
+    from ..blender.commands import import_skinned
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=path)
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    obj = max((o for o in bpy.data.objects if o.type == "MESH"), key=lambda o: len(o.vertex_groups))
+    obj, arm = import_skinned(path)
     m = scene_data.mesh_arrays(obj)
     r = scene_data.rig_arrays(obj, arm, points=m.vertices)
     corners, starts, totals = m.polygons
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     t0 = time.perf_counter()
-    centroids, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
-    delta = delta_factor / seg.DEFAULT_DELTA_FACTOR * seg.default_delta(centroids, r.skeleton,
-                                                                       r.active)
-    owner, report = seg.segment(m.vertices, m.polygons, r.skeleton, active=r.active, delta=delta,
+    owner, report = seg.segment(m.vertices, m.polygons, r.skeleton, active=r.active,
                                 crossings=raycast.crossing_counter(m.vertices, tris))
     seconds = time.perf_counter() - t0
     weights = meshdata.vertex_group_weights(obj, r.names)
     orig_corners = meshdata.polygons(obj.data)[0]
     reference = weight_owner(weights, orig_corners, starts, totals)
+    _, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
     agree, gross = scores(owner, reference, areas, r.skeleton.parents)
     adjacency, _ = seg.face_adjacency(corners, starts, totals, len(starts))
     islands = seg.count_islands(owner, adjacency, len(r.names))
@@ -92,8 +86,9 @@ def render_owners(row, path):
     ownership.show_segments(obj)
     scene = bpy.context.scene
     render.workbench(scene, resolution=(520, 520), colour="VERTEX")
-    render.frame_camera(scene, [obj], margin=0.75,
-                        direction=(0.55, 1.0, -0.25) if row["rig"] == "Fox.glb" else (0, 1, 0))
+    fox = row["rig"] == "Fox.glb"
+    render.frame_camera(scene, [obj], margin=1.1,
+                        direction=(0.8, 1.0, -0.3) if fox else (-0.5, 1.0, -0.1))
     return render.render_still(scene, path)
 
 

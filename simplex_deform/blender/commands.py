@@ -35,6 +35,21 @@ def load(path):
         bpy.ops.import_scene.gltf(filepath=os.path.abspath(path))
 
 
+def import_skinned(path):
+    """Load a rig and keep only its skinned mesh (the one with the most vertex groups; glTF
+    imports add small bone-shape meshes). Returns (mesh object, armature object)."""
+    load(path)
+    armature = find_armature()
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    if not meshes:
+        raise CommandError(f"{path} has no mesh")
+    obj = max(meshes, key=lambda o: len(o.vertex_groups))
+    for other in meshes:
+        if other is not obj:
+            bpy.data.objects.remove(other)
+    return obj, armature
+
+
 def find_armature(name=None):
     armatures = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
     if name:

@@ -136,20 +136,22 @@ HANDLERS = (
 )
 
 
+def _remove(name, function):
+    """Drop every version of `function` from a handler list (reload-safe: a reloaded module's
+    function is a different object with the same name and module)."""
+    handlers = getattr(bpy.app.handlers, name)
+    for h in [h for h in handlers if getattr(h, "__name__", "") == function.__name__
+              and getattr(h, "__module__", "") == function.__module__]:
+        handlers.remove(h)
+    return handlers
+
+
 def register():
     for name, function in HANDLERS:
-        handlers = getattr(bpy.app.handlers, name)
-        # Reload-safe: drop a previous version of the same handler.
-        for h in [h for h in handlers if getattr(h, "__name__", "") == function.__name__
-                  and getattr(h, "__module__", "") == function.__module__]:
-            handlers.remove(h)
-        handlers.append(function)
+        _remove(name, function).append(function)
 
 
 def unregister():
     for name, function in HANDLERS:
-        handlers = getattr(bpy.app.handlers, name)
-        for h in [h for h in handlers if getattr(h, "__name__", "") == function.__name__
-                  and getattr(h, "__module__", "") == function.__module__]:
-            handlers.remove(h)
+        _remove(name, function)
     state.clear()

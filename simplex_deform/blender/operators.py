@@ -14,6 +14,23 @@ def _mesh_object(context):
     return obj if obj is not None and obj.type == "MESH" else None
 
 
+class _OnMesh:
+    """Operators on the active mesh object."""
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_object(context) is not None
+
+
+class _InEditMode:
+    """Operators on the active mesh object in Edit Mode."""
+
+    @classmethod
+    def poll(cls, context):
+        obj = _mesh_object(context)
+        return obj is not None and obj.mode == "EDIT"
+
+
 def _fail(operator, obj, error):
     message = str(error)
     if obj is not None:
@@ -22,16 +39,12 @@ def _fail(operator, obj, error):
     return {"CANCELLED"}
 
 
-class SIMPLEX_OT_bind(bpy.types.Operator):
+class SIMPLEX_OT_bind(_OnMesh, bpy.types.Operator):
     """Bind the mesh to its armature: segment if needed, factorise, add the output modifier"""
 
     bl_idname = "simplex_deform.bind"
     bl_label = "Bind"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _mesh_object(context) is not None
 
     def execute(self, context):
         obj = _mesh_object(context)
@@ -77,16 +90,12 @@ class SIMPLEX_OT_unbind(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SIMPLEX_OT_segment(bpy.types.Operator):
+class SIMPLEX_OT_segment(_OnMesh, bpy.types.Operator):
     """Compute which deform bone owns each face (faces assigned by hand are kept)"""
 
     bl_idname = "simplex_deform.segment"
     bl_label = "Segment"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _mesh_object(context) is not None
 
     def execute(self, context):
         obj = _mesh_object(context)
@@ -109,17 +118,12 @@ class SIMPLEX_OT_segment(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SIMPLEX_OT_assign_faces(bpy.types.Operator):
+class SIMPLEX_OT_assign_faces(_InEditMode, bpy.types.Operator):
     """Give the selected faces to the armature's active bone and lock them"""
 
     bl_idname = "simplex_deform.assign_faces"
     bl_label = "Assign Faces to Active Bone"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        obj = _mesh_object(context)
-        return obj is not None and obj.mode == "EDIT"
 
     def execute(self, context):
         obj = _mesh_object(context)
@@ -165,7 +169,7 @@ class SIMPLEX_OT_show_segments(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SIMPLEX_OT_set_energy(bpy.types.Operator):
+class SIMPLEX_OT_set_energy(_OnMesh, bpy.types.Operator):
     """Switch the energy (and β) and re-factorise"""
 
     bl_idname = "simplex_deform.set_energy"
@@ -174,10 +178,6 @@ class SIMPLEX_OT_set_energy(bpy.types.Operator):
 
     energy: EnumProperty(items=[("ANCHOR", "Anchored", ""), ("BETA", "Translation (β)", "")])
     beta: FloatProperty(name="β", min=0.0, default=1.0)
-
-    @classmethod
-    def poll(cls, context):
-        return _mesh_object(context) is not None
 
     def execute(self, context):
         obj = _mesh_object(context)
@@ -216,17 +216,12 @@ def _edit_pin_group(obj, pin):
     return count
 
 
-class SIMPLEX_OT_pin(bpy.types.Operator):
+class SIMPLEX_OT_pin(_InEditMode, bpy.types.Operator):
     """Pin the selected vertices (they join the pin group); re-factorises on leaving Edit Mode"""
 
     bl_idname = "simplex_deform.pin"
     bl_label = "Pin Vertices"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        obj = _mesh_object(context)
-        return obj is not None and obj.mode == "EDIT"
 
     def execute(self, context):
         obj = _mesh_object(context)
@@ -235,17 +230,12 @@ class SIMPLEX_OT_pin(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SIMPLEX_OT_unpin(bpy.types.Operator):
+class SIMPLEX_OT_unpin(_InEditMode, bpy.types.Operator):
     """Unpin the selected vertices (they leave the pin group)"""
 
     bl_idname = "simplex_deform.unpin"
     bl_label = "Unpin Vertices"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        obj = _mesh_object(context)
-        return obj is not None and obj.mode == "EDIT"
 
     def execute(self, context):
         count = _edit_pin_group(_mesh_object(context), pin=False)
@@ -253,16 +243,12 @@ class SIMPLEX_OT_unpin(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SIMPLEX_OT_hook_add(bpy.types.Operator):
+class SIMPLEX_OT_hook_add(_OnMesh, bpy.types.Operator):
     """Add a hook: the vertices of a vertex group follow an object"""
 
     bl_idname = "simplex_deform.hook_add"
     bl_label = "Add Hook"
     bl_options = {"REGISTER", "UNDO"}
-
-    @classmethod
-    def poll(cls, context):
-        return _mesh_object(context) is not None
 
     def execute(self, context):
         _mesh_object(context).simplex_deform.hooks.add()

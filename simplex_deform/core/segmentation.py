@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from .errors import InvalidInputError, OwnershipError
+from .mesh import triangulate_polygons
 
 DEFAULT_DELTA_FACTOR = 2.0  # δ = factor × median face-to-skeleton distance (choice, measured)
 CANDIDATES = 4  # bones per face tried in order of distance before the geodesic rule
@@ -83,13 +84,6 @@ def _nearest_candidates(points, skeleton, head_free, tail_free, active, k):
         s_out[a:b] = np.take_along_axis(s, idx, axis=1)
         nearest[a:b] = plain.min(axis=1)
     return bones, d_eff, s_out, nearest
-
-
-def default_delta(centroids, skeleton, active, factor=DEFAULT_DELTA_FACTOR):
-    """δ = factor × the median distance from the face centroids to the skeleton."""
-    free = np.ones(skeleton.count, bool)
-    _, _, _, nearest = _nearest_candidates(centroids, skeleton, free, free, active, 1)
-    return factor * float(np.median(nearest))
 
 
 def face_adjacency(corners, starts, totals, n_faces):
@@ -261,11 +255,10 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     skeleton the bone segments (skeleton.skeleton_from_joints for imported rigs); active (B,)
     bones that may own faces; head_free / tail_free (B,) ends where the control domain is open
     (default: heads without an active parent, tails without an active child); delta the penalty
-    and threshold length (None: default_delta); locked (faces,) faces that keep locked_owner;
+    and threshold length (None: DEFAULT_DELTA_FACTOR × the median face-to-skeleton
+    distance); locked (faces,) faces that keep locked_owner;
     merge: merge stray islands (off only for inspection).
     """
-    from .mesh import triangulate_polygons
-
     say = progress or (lambda fraction, text: None)
     corners, starts, totals = (np.asarray(a, dtype=np.int64) for a in polygons)
     n_faces = len(starts)
