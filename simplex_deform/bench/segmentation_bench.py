@@ -92,6 +92,19 @@ def render_owners(row, path):
     return render.render_still(scene, path)
 
 
+def speed(faces=100_000, bones=60):
+    """Seconds to segment a procedural tube of about `faces` faces along a chain of `bones`."""
+    from ..blender import raycast
+    from ..core import shapes
+
+    v, t = shapes.tube_for_vertices(faces // 2, length=6.0)
+    skeleton = shapes.chain_skeleton(bones, length=6.0)
+    polygons = (t.ravel(), 3 * np.arange(len(t)), np.full(len(t), 3))
+    t0 = time.perf_counter()
+    seg.segment(v, polygons, skeleton, crossings=raycast.crossing_counter(v, t))
+    return len(t), bones, time.perf_counter() - t0
+
+
 def main(data_dir, out_dir=None, say=print):
     say("| rig | faces | bones (active) | agreement | gross errors | stray islands | by geodesic "
         "| seconds |")
@@ -109,4 +122,6 @@ def main(data_dir, out_dir=None, say=print):
     for row in rows:
         if "picture" in row:
             say(f"picture: {row['picture']}")
+    faces, bones, seconds = speed()
+    say(f"speed: {faces} faces, {bones} bones segmented in {seconds:.2f} s")
     return rows

@@ -136,12 +136,11 @@ def _geodesic_owner(vertices, triangles, triangle_face, faces, centroids, skelet
     face_vertex = np.full(len(centroids), -1, dtype=np.int64)
     face_vertex[tri_face[order][first]] = best_vertex[order][first]
     # Bones meeting at each source joint, padded: the face goes to the nearest of them.
-    groups = [joint_bone[source_of_joint == k] for k in range(len(unique_sources))]
-    width = max(len(g) for g in groups)
-    table = np.full((len(groups), width), -1, dtype=np.int64)
-    for k, g in enumerate(groups):
-        g = np.unique(g)
-        table[k, : len(g)] = g
+    pairs = np.unique(np.stack([source_of_joint.reshape(-1), joint_bone], axis=1), axis=0)
+    start = np.searchsorted(pairs[:, 0], np.arange(len(unique_sources)))
+    slot = np.arange(len(pairs)) - start[pairs[:, 0]]
+    table = np.full((len(unique_sources), int(slot.max()) + 1), -1, dtype=np.int64)
+    table[pairs[:, 0], slot] = pairs[:, 1]
     owner = np.full(len(faces), -1, dtype=np.int64)
     v = face_vertex[faces]
     reached = (v >= 0) & (nearest_source[np.maximum(v, 0)] >= 0)

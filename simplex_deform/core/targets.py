@@ -165,8 +165,10 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face):
     index = {}  # driver key -> driver number
     rows, cols, vals = [], [], []
     jb = settings.joint_blend
+    by_group = np.argsort(group_of_point, kind="stable")
+    bounds = np.searchsorted(group_of_point[by_group], np.arange(len(groups) + 1))
     for g, (b, n, s) in enumerate(groups):
-        pts = np.nonzero(group_of_point == g)[0]
+        pts = by_group[bounds[g]:bounds[g + 1]]
         twist = settings.twist and b >= 0 and has_parent[b]
         samples = _group_samples(s, twist, jb, settings.levels)
         ids = np.array([index.setdefault(_driver_key(b, n, s, float(x), jb), len(index))

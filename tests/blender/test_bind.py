@@ -148,3 +148,22 @@ def test_undo_after_bind_restores_the_previous_state(empty_scene):
     assert snapshot(obj) == before
     bpy.context.scene.frame_set(10)
     assert obj.simplex_deform.last_error == ""
+
+
+def test_exports_carry_the_deformation(empty_scene, tmp_path):
+    obj, arm = import_rig("RiggedSimple")
+    assert bind(obj, arm) == {"FINISHED"}
+    bpy.context.scene.frame_set(20)
+    posed = evaluated_positions(obj)
+    activate(obj)
+    path = tmp_path / "posed.obj"
+    bpy.ops.wm.obj_export(filepath=str(path), export_selected_objects=True,
+                          apply_modifiers=True, export_uv=False, export_normals=False,
+                          export_materials=False, forward_axis="Y", up_axis="Z")
+    exported = np.array([[float(x) for x in line.split()[1:4]]
+                         for line in path.read_text().splitlines() if line.startswith("v ")])
+    world = np.array(obj.matrix_world)
+    expected = posed @ world[:3, :3].T + world[:3, 3]
+    assert len(exported) == len(expected)
+    assert np.abs(exported - expected).max() < 1e-4
+    assert np.abs(exported - (rest_positions(obj) @ world[:3, :3].T + world[:3, 3])).max() > 0.5

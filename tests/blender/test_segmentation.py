@@ -114,3 +114,23 @@ def test_a_renamed_bone_is_reported(empty_scene):
         bpy.ops.simplex_deform.bind()
     assert f"'{owned}'" in obj.simplex_deform.last_error
     assert obj.simplex_deform.is_bound is False
+
+
+def test_segmentation_works_in_the_mesh_space_of_moved_scaled_objects(empty_scene):
+    """The same rig, its armature object moved, rotated and scaled and the mesh unparented and
+    transformed as well: the same owners."""
+    from mathutils import Matrix
+
+    obj, arm = _segmented_cesium()
+    before = _owners(obj).copy()
+    world = obj.matrix_world.copy()
+    obj.parent = None
+    obj.matrix_world = world
+    move = Matrix.Translation((3.0, -2.0, 1.0)) @ Matrix.Rotation(0.7, 4, "Z") @ \
+        Matrix.Diagonal((2.5, 2.5, 2.5, 1.0))
+    arm.matrix_world = move @ arm.matrix_world
+    obj.matrix_world = move @ obj.matrix_world
+    bpy.context.view_layer.update()
+    activate(obj)
+    assert bpy.ops.simplex_deform.segment() == {"FINISHED"}
+    assert (_owners(obj) == before).mean() > 0.99
