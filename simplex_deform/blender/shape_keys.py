@@ -27,7 +27,7 @@ class ShapeKeys:
     offsets: np.ndarray  # (K, n, 3) key - basis, scaled by each key's vertex group
 
 
-def _co(block, n):
+def block_positions(block, n):
     co = np.empty(3 * n, dtype=np.float64)
     block.data.foreach_get("co", co)
     return co.reshape(n, 3)
@@ -43,7 +43,7 @@ def read_shape_keys(obj):
                             "cannot carry: switch them to Relative")
     n = len(obj.data.vertices)
     basis = key.reference_key
-    base = _co(basis, n)
+    base = block_positions(basis, n)
     names, offsets = [], []
     for block in key.key_blocks:
         if block == basis:
@@ -52,7 +52,7 @@ def read_shape_keys(obj):
             raise ShapeKeyError(f"shape key '{block.name}' is relative to "
                                 f"'{block.relative_key.name}', not to the basis "
                                 f"'{basis.name}': make it relative to the basis")
-        offset = _co(block, n) - base
+        offset = block_positions(block, n) - base
         if block.vertex_group:
             weights = np.zeros(n)
             members = meshdata.vertex_group_members(obj, block.vertex_group)

@@ -101,6 +101,10 @@ def fingerprint(obj):
     for pin_set, members in zip(pin_sets(obj), _pin_members(obj), strict=True):
         target = pin_set.target_object.name if pin_set.target_object else ""
         h.update(repr((pin_set.group, pin_set.target, target)).encode() + members.tobytes())
+    if mesh.shape_keys is not None:
+        for block in mesh.shape_keys.key_blocks:
+            h.update(repr((block.name, block.relative_key.name, block.vertex_group)).encode())
+            h.update(shape_keys.block_positions(block, len(mesh.vertices)).tobytes())
     return h.hexdigest()
 
 
@@ -267,7 +271,7 @@ def solve_object(obj, depsgraph=None):
     None when nothing it reads changed since the last solve (nothing is written). Binds first
     when there is no binding in memory (after load or undo) or the topology changed."""
     if obj.mode == "EDIT":
-        return 0.0
+        return None  # the output is not shown in Edit Mode; solve after it
     b = binding(obj)
     if b is None or len(obj.data.vertices) != b.n_vertices or \
             len(obj.data.polygons) != b.n_polygons:
@@ -311,10 +315,9 @@ def unbind_object(obj):
 
     bake.remove_bake(obj)
     if s.bind_added_ownership:
-        for attr_name in (ownership.OWNER,):
-            attr = obj.data.attributes.get(attr_name)
-            if attr is not None:
-                obj.data.attributes.remove(attr)
+        attr = obj.data.attributes.get(ownership.OWNER)
+        if attr is not None:
+            obj.data.attributes.remove(attr)
         s.bones.clear()
         s.bind_added_ownership = False
     s.is_bound = False
