@@ -61,7 +61,7 @@ def measure_rig(path):
     reference = weight_owner(weights, orig_corners, starts, totals)
     _, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
     agree, gross = scores(owner, reference, areas, r.skeleton.parents)
-    adjacency, _ = seg.face_adjacency(corners, starts, totals, len(starts))
+    adjacency = seg.face_adjacency(corners, starts, totals, len(starts))
     islands = seg.count_islands(owner, adjacency, len(r.names))
     stray = int(np.maximum(islands - 1, 0).sum())
     return {"rig": os.path.basename(path), "faces": len(starts), "bones": len(r.names),

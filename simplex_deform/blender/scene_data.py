@@ -48,7 +48,7 @@ def rig_arrays(mesh_obj, armature_obj, points=None, weights_hint=True):
     heads, tails = rig.rest_joints(armature_obj, names)
     hint = ~_empty_groups(mesh_obj, names) if weights_hint else None
     skeleton, active = skel.skeleton_from_joints(
-        skel.transform_points(to_mesh, heads), skel.transform_points(to_mesh, tails), parents,
+        skel.apply_transform(to_mesh, heads), skel.apply_transform(to_mesh, tails), parents,
         points=points, active=hint,
     )
     return RigArrays(names, skeleton, active, to_mesh)

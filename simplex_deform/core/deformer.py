@@ -23,7 +23,7 @@ from .errors import (
     UnusedBoneWarning,
 )
 from .factor import SparseFactor
-from .skeleton import as_transforms
+from .skeleton import as_transforms, bone_depths
 from .system import CORNERS, assemble, build_simplices
 from .targets import TargetSettings, build_drivers, driver_transforms
 
@@ -274,22 +274,12 @@ def _largest_incident_corner(n, tris, area):
     return best
 
 
-def _bone_depths(skeleton):
-    depth = np.zeros(skeleton.count, dtype=np.int64)
-    for b in range(skeleton.count):
-        p, d = skeleton.parents[b], 0
-        while p >= 0 and d <= skeleton.count:
-            p, d = skeleton.parents[p], d + 1
-        depth[b] = d
-    return depth
-
-
 def _part_anchors(rest, tris, area, part, parts, tri_owner, skeleton):
     """One anchor per part (choice): the vertex nearest the area centroid of the part's faces
     owned by its root-most bone, so posing a limb leaves the body where it is."""
     centroids = rest[tris].mean(axis=1)
     tri_part = part[tris[:, 0]]
-    depth = _bone_depths(skeleton) if skeleton is not None else None
+    depth = bone_depths(skeleton.parents) if skeleton is not None else None
     anchors = []
     for p in parts:
         sel = tri_part == p

@@ -87,7 +87,7 @@ def _nearest_candidates(points, skeleton, head_free, tail_free, active, k):
 
 
 def face_adjacency(corners, starts, totals, n_faces):
-    """(faces × faces) sparse adjacency through shared edges; and the edge-sharing face pairs."""
+    """(faces × faces) sparse adjacency through shared edges."""
     nxt = np.arange(len(corners)) + 1
     face_of_corner = np.repeat(np.arange(n_faces), totals)
     last = starts + totals - 1
@@ -101,7 +101,7 @@ def face_adjacency(corners, starts, totals, n_faces):
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     adj = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
                         shape=(n_faces, n_faces))
-    return (adj + adj.T).tocsr(), pairs
+    return (adj + adj.T).tocsr()
 
 
 def _geodesic_owner(vertices, triangles, triangle_face, faces, centroids, skeleton, active):
@@ -124,8 +124,8 @@ def _geodesic_owner(vertices, triangles, triangle_face, faces, centroids, skelet
     dist, _, nearest_source = dijkstra(graph, directed=False, indices=unique_sources,
                                        min_only=True, return_predecessors=True)
     # Each face: its triangles' vertices, the one with the smallest path length wins.
-    tri = triangles[np.isin(triangle_face, faces)]
-    tri_face = triangle_face[np.isin(triangle_face, faces)]
+    wanted = np.isin(triangle_face, faces)
+    tri, tri_face = triangles[wanted], triangle_face[wanted]
     score = dist[tri] + np.linalg.norm(vertices[tri] - centroids[tri_face][:, None], axis=2)
     best_corner = np.argmin(score, axis=1)
     best_vertex = tri[np.arange(len(tri)), best_corner]
@@ -187,6 +187,18 @@ def _penalised(points, skeleton, bones, d_eff, s, crossings, delta, todo):
     return best, owner, clear, clear_owner, n_first
 
 
+def _owner_components(owner, adjacency):
+    """Connected regions of same-owner faces: (count, region per face, owner per region)."""
+    coo = adjacency.tocoo()
+    same = owner[coo.row] == owner[coo.col]
+    graph = sp.coo_matrix((np.ones(int(same.sum())), (coo.row[same], coo.col[same])),
+                          shape=adjacency.shape)
+    n_comp, comp = connected_components(graph, directed=False)
+    comp_owner = np.full(n_comp, -1, dtype=np.int64)
+    comp_owner[comp] = owner
+    return n_comp, comp, comp_owner
+
+
 def merge_islands(owner, adjacency, areas, locked, max_rounds=10):
     """Reassign each bone's faces cut off from its largest region to the owner around them.
     Returns (owner, number of islands merged)."""
@@ -194,13 +206,8 @@ def merge_islands(owner, adjacency, areas, locked, max_rounds=10):
     merged = 0
     coo = adjacency.tocoo()
     for _ in range(max_rounds):
-        same = owner[coo.row] == owner[coo.col]
-        graph = sp.coo_matrix((np.ones(int(same.sum())), (coo.row[same], coo.col[same])),
-                              shape=adjacency.shape)
-        n_comp, comp = connected_components(graph, directed=False)
+        n_comp, comp, comp_owner = _owner_components(owner, adjacency)
         comp_area = np.bincount(comp, weights=areas, minlength=n_comp)
-        comp_owner = np.zeros(n_comp, dtype=np.int64)
-        comp_owner[comp] = owner
         # The main region of each bone: its component of largest area.
         order = np.lexsort((-comp_area, comp_owner))
         main = np.zeros(n_comp, bool)
@@ -235,13 +242,7 @@ def merge_islands(owner, adjacency, areas, locked, max_rounds=10):
 
 def count_islands(owner, adjacency, n_bones):
     """Connected regions per bone (faces joined through shared edges)."""
-    coo = adjacency.tocoo()
-    same = owner[coo.row] == owner[coo.col]
-    graph = sp.coo_matrix((np.ones(int(same.sum())), (coo.row[same], coo.col[same])),
-                          shape=adjacency.shape)
-    n_comp, comp = connected_components(graph, directed=False)
-    comp_owner = np.full(n_comp, -1, dtype=np.int64)
-    comp_owner[comp] = owner
+    _, _, comp_owner = _owner_components(owner, adjacency)
     return np.bincount(comp_owner[comp_owner >= 0], minlength=n_bones)
 
 
@@ -308,7 +309,7 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     if locked.any():
         owner[locked] = np.asarray(locked_owner)[locked]
     say(0.8, "islands")
-    adjacency, _ = face_adjacency(corners, starts, totals, n_faces)
+    adjacency = face_adjacency(corners, starts, totals, n_faces)
     if merge:
         owner, report.merged_islands = merge_islands(owner, adjacency, areas, locked)
     say(1.0, "segmented")

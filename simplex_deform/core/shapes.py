@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .skeleton import Skeleton
+from .skeleton import Skeleton, segment_distance
 
 
 def tube(rings=20, sides=16, radius=0.25, length=2.0, caps=True):
@@ -69,9 +69,5 @@ def nearest_bone_owner(vertices, triangles, skeleton):
     """Each triangle's owner: the bone whose segment is nearest its centroid (a simple baseline
     used by tests and benchmarks; the real segmentation is segmentation.py)."""
     c = vertices[triangles].mean(axis=1)
-    dist = []
-    for h, t in zip(skeleton.heads, skeleton.tails, strict=True):
-        axis = t - h
-        s = np.clip(((c - h) @ axis) / (axis @ axis), 0.0, 1.0)
-        dist.append(np.linalg.norm(c - (h + s[:, None] * axis), axis=1))
+    dist = [segment_distance(c, h, t) for h, t in zip(skeleton.heads, skeleton.tails, strict=True)]
     return np.argmin(np.stack(dist, axis=1), axis=1)

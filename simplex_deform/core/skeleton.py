@@ -131,18 +131,33 @@ def identity_transforms(count):
 
 
 def apply_transform(transform, points):
-    """Apply one (3, 4) affine map to points (n, 3)."""
-    return points @ transform[:, :3].T + transform[:, 3]
+    """Apply one (3, 4) or (4, 4) affine map to points (n, 3)."""
+    m = np.asarray(transform, dtype=np.float64)[:3]
+    return np.asarray(points, dtype=np.float64) @ m[:, :3].T + m[:, 3]
+
+
+def segment_distance(points, head, tail):
+    """Distance from each point (n, 3) to the segment head-tail."""
+    axis = tail - head
+    s = np.clip(((points - head) @ axis) / (axis @ axis), 0.0, 1.0)
+    return np.linalg.norm(points - (head + s[:, None] * axis), axis=1)
+
+
+def bone_depths(parents):
+    """Number of ancestors of each bone (0 for roots)."""
+    parents = np.asarray(parents)
+    depth = np.zeros(len(parents), dtype=np.int64)
+    for b in range(len(parents)):
+        p, d = parents[b], 0
+        while p >= 0 and d <= len(parents):
+            p, d = parents[p], d + 1
+        depth[b] = d
+    return depth
 
 
 def space_map(mesh_world, armature_world):
     """4x4 map from armature space to the mesh object's local space: W_mesh^-1 W_arm."""
     return np.linalg.solve(np.asarray(mesh_world, float), np.asarray(armature_world, float))
-
-
-def transform_points(matrix, points):
-    m = np.asarray(matrix, dtype=np.float64)
-    return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
 
 
 def blender_transforms(pose_matrices, rest_matrices, armature_to_mesh):
@@ -175,7 +190,7 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
     tol = tolerance * size
     children = [np.nonzero(parents == b)[0] for b in range(count)]
     subtree = np.ones(count, dtype=np.int64)
-    for b in _leaves_first(parents):
+    for b in np.argsort(-bone_depths(parents), kind="stable"):  # leaves first
         if parents[b] >= 0:
             subtree[parents[b]] += subtree[b]
     new_tails = tails.copy()
@@ -209,16 +224,6 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
     return Skeleton(heads, new_tails, parents), active
 
 
-def _leaves_first(parents):
-    depth = np.zeros(len(parents), dtype=np.int64)
-    for b in range(len(parents)):
-        p, d = parents[b], 0
-        while p >= 0 and d <= len(parents):
-            p, d = parents[p], d + 1
-        depth[b] = d
-    return np.argsort(-depth, kind="stable")
-
-
 def _incoming_direction(heads, parents, b, tol, usable):
     """Unit direction from the nearest usable ancestor joint apart from b's head, or None."""
     p = parents[b]
@@ -246,9 +251,7 @@ def _leaf_length(b, heads, tails, direction, active, leaves, points, parents):
     others = [k for k in range(len(heads)) if active[k] and k != b and k not in leaves]
     closest = ahead.copy()
     for k in others:
-        ax = tails[k] - heads[k]
-        s = np.clip(((pts - heads[k]) @ ax) / (ax @ ax), 0, 1)
-        closest &= ray_dist < np.linalg.norm(pts - heads[k] - s[:, None] * ax, axis=1)
+        closest &= ray_dist < segment_distance(pts, heads[k], tails[k])
     if not closest.any():
         return fallback
     return max(float(np.percentile(proj[closest], 95)), 1e-3 * fallback)

@@ -22,6 +22,7 @@ from .rotations import (
     slerp,
     twist_angle,
 )
+from .skeleton import segment_distance
 
 # Blend sides: the face is near its owner's head (neighbour = parent) or tail (neighbour = child).
 SIDE_NONE, SIDE_HEAD, SIDE_TAIL = 0, 1, 2
@@ -93,7 +94,7 @@ def face_parameters(skeleton, centroids, owner, settings, t_range=None):
         faces = np.nonzero(owner == bone)[0]
         if len(faces) == 0:
             continue
-        dist = np.stack([_segment_distance(centroids[faces], skeleton.heads[k], skeleton.tails[k])
+        dist = np.stack([segment_distance(centroids[faces], skeleton.heads[k], skeleton.tails[k])
                          for k in kids], axis=1)
         tail_child[faces] = kids[np.argmin(dist, axis=1)]
         u_tail[faces] = (1.0 - t_hi[faces]) / jb
@@ -104,12 +105,6 @@ def face_parameters(skeleton, centroids, owner, settings, t_range=None):
     neighbour[tail] = tail_child[tail]
     side[tail] = SIDE_TAIL
     return t, neighbour, side
-
-
-def _segment_distance(points, head, tail):
-    axis = tail - head
-    s = np.clip(((points - head) @ axis) / (axis @ axis), 0.0, 1.0)
-    return np.linalg.norm(points - (head + s[:, None] * axis), axis=1)
 
 
 def point_parameters(skeleton, points, bone):

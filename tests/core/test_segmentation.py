@@ -84,7 +84,7 @@ def test_locked_faces_keep_their_owner():
 
 def test_stray_islands_merge_into_the_surrounding_bone():
     v, t = shapes.tube(rings=21, sides=12)
-    adjacency, _ = seg.face_adjacency(*as_polygons(t), len(t))
+    adjacency = seg.face_adjacency(*as_polygons(t), len(t))
     z = _centroids(v, t)[:, 2]
     owner = (z > 1.0).astype(np.int64)
     owner[np.argmin(np.abs(z - 0.5))] = 1  # one face of bone 1 inside bone 0's region
