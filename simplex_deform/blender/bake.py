@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import SimplexDeformError
-from . import handlers, output
+from . import output
 
 CACHE_MODIFIER = "Simplex Deform Cache"
 PC2_MAGIC = b"POINTCACHE2\0"
@@ -38,18 +38,6 @@ def write_pc2(path, frames, start, step):
         f.write(frames.tobytes())
 
 
-def read_pc2(path):
-    """(start, rate, frames (samples, points, 3)) of a PC2 file."""
-    with open(path, "rb") as f:
-        raw = f.read()
-    if raw[:12] != PC2_MAGIC:
-        raise BakeError(f"{path} is not a PC2 point cache")
-    head = np.frombuffer(raw[: PC2_HEADER.itemsize], dtype=PC2_HEADER)[0]
-    data = np.frombuffer(raw[PC2_HEADER.itemsize:], dtype="<f4")
-    return float(head["start"]), float(head["rate"]), data.reshape(head["samples"],
-                                                                 head["points"], 3)
-
-
 def bake_object(scene, obj, filepath=None, progress=None):
     """Solve every frame of the scene's range, write the PC2, add the Mesh Cache modifier and
     turn the live output off. Returns (path, frame count)."""
@@ -59,12 +47,9 @@ def bake_object(scene, obj, filepath=None, progress=None):
     if not os.path.isdir(folder):
         raise BakeError(f"the folder {folder} does not exist")
     live = output.find_modifier(obj)
-    cache = obj.modifiers.get(CACHE_MODIFIER)
-    if cache is not None:  # baking again: evaluate the live result, not the old cache
-        obj.modifiers.remove(cache)
+    remove_bake(obj)  # baking again: evaluate the live result, not the old cache
     if live is not None:
         live.show_viewport = live.show_render = True
-    obj.simplex_deform.baked = False
     frames = list(range(scene.frame_start, scene.frame_end + 1, scene.frame_step))
     current = scene.frame_current
     positions = np.empty((len(frames), len(obj.data.vertices), 3), dtype=np.float32)
@@ -93,7 +78,6 @@ def bake_object(scene, obj, filepath=None, progress=None):
     obj.simplex_deform.baked = True
     obj.simplex_deform.bake_path = cache.filepath
     scene.frame_set(current)
-    handlers.forget_self_writes(obj)
     return path, len(frames)
 
 

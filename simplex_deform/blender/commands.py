@@ -5,14 +5,10 @@ import os
 
 import bpy
 
-from ..core.errors import SimplexDeformError
+from ..cli import CommandError
 from . import bake, render
 
 IMPORTERS = {".glb": "gltf", ".gltf": "gltf", ".fbx": "fbx"}
-
-
-class CommandError(SimplexDeformError):
-    """A bad input to a headless command."""
 
 
 def load(path):

@@ -100,13 +100,10 @@ def animate(arm):
 
 
 def build_scene():
-    """A fresh scene with the bound, animated creature. Returns (mesh, armature)."""
+    """A fresh scene with the animated creature, not yet bound. Returns (mesh, armature)."""
     bpy.ops.wm.read_homefile(use_empty=True)
     obj, arm = build_creature()
     animate(arm)
-    s = obj.simplex_deform
-    s.armature = arm
-    bpy.context.view_layer.objects.active = obj
     return obj, arm
 
 
@@ -118,11 +115,7 @@ def run(out_dir, say=print):
 
     os.makedirs(out_dir, exist_ok=True)
     obj, arm = build_scene()
-    if bpy.ops.simplex_deform.bind() != {"FINISHED"}:
-        raise commands.CommandError(obj.simplex_deform.last_error)
-    s = obj.simplex_deform
-    say(f"bound '{obj.name}': {s.status_faces} faces, {s.status_bones} bones, "
-        f"{s.bind_seconds:.2f} s")
+    commands.bind_meshes([obj], arm, {}, say)
     scene = bpy.context.scene
     render.workbench(scene, resolution=(480, 360))
     scene.display.shading.color_type = "SINGLE"

@@ -17,10 +17,6 @@ def bound_objects(scene):
             and not o.simplex_deform.baked]
 
 
-def forget_self_writes(obj):
-    _self_written.discard(obj.name_full)
-
-
 def solve(obj, depsgraph=None):
     """Solve one object; failures go to last_error and show the rest mesh, never raise."""
     try:

@@ -23,11 +23,10 @@ def polygons(mesh):
 
 def vertex_group_weights(obj, names):
     """(n, len(names)) float32 weights of the object's vertex groups named `names` (0 where the
-    group or the vertex's membership is missing). Used by benchmarks and hints, not per frame."""
-    index = {g.index: k for k, g in enumerate(obj.vertex_groups) if g.name in names}
+    group or the vertex's membership is missing). Bind-time and benchmarks, not per frame."""
     column = {g.index: names.index(g.name) for g in obj.vertex_groups if g.name in names}
     weights = np.zeros((len(obj.data.vertices), len(names)), dtype=np.float32)
-    if not index:
+    if not column:
         return weights
     for v in obj.data.vertices:
         for g in v.groups:
@@ -61,22 +60,20 @@ def read_face_int(mesh, name):
     return out.astype(np.int64)
 
 
-def write_face_int(mesh, name, values):
+def ensure_attribute(mesh, name, data_type, domain):
+    """The attribute `name` of that type and domain, replacing one of another kind."""
     attr = mesh.attributes.get(name)
-    if attr is not None and (attr.domain != "FACE" or attr.data_type != "INT"):
+    if attr is not None and (attr.domain != domain or attr.data_type != data_type):
         mesh.attributes.remove(attr)
         attr = None
-    if attr is None:
-        attr = mesh.attributes.new(name, "INT", "FACE")
+    return attr if attr is not None else mesh.attributes.new(name, data_type, domain)
+
+
+def write_face_int(mesh, name, values):
+    attr = ensure_attribute(mesh, name, "INT", "FACE")
     attr.data.foreach_set("value", np.asarray(values, dtype=np.int32))
 
 
 def vertex_group_members(obj, name):
     """Indices of the vertices in vertex group `name` with a weight > 0 (empty when missing)."""
-    group = obj.vertex_groups.get(name)
-    if group is None:
-        return np.zeros(0, dtype=np.int64)
-    gi = group.index
-    members = [v.index for v in obj.data.vertices
-               for g in v.groups if g.group == gi and g.weight > 0]
-    return np.array(members, dtype=np.int64)
+    return np.nonzero(vertex_group_weights(obj, [name])[:, 0] > 0)[0]

@@ -48,7 +48,7 @@ class SIMPLEX_OT_bind(_OnMesh, bpy.types.Operator):
 
     def execute(self, context):
         obj = _mesh_object(context)
-        had_ownership = bool(ownership.has_ownership(obj))
+        had_ownership = ownership.has_ownership(obj)
         try:
             with Progress(context, "Simplex Deform: bind") as progress:
                 report = state.bind_object(obj, progress, record_rest=True)
@@ -60,10 +60,7 @@ class SIMPLEX_OT_bind(_OnMesh, bpy.types.Operator):
             state.solve_object(obj)
         except (SimplexDeformError, ValueError) as error:
             if not had_ownership and obj.simplex_deform.bind_added_ownership:
-                attr = obj.data.attributes.get(ownership.OWNER)
-                if attr is not None:
-                    obj.data.attributes.remove(attr)
-                obj.simplex_deform.bones.clear()
+                ownership.remove_ownership(obj)
                 obj.simplex_deform.bind_added_ownership = False
             state.forget(obj.name_full)
             return _fail(self, obj, error)

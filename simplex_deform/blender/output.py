@@ -4,6 +4,8 @@ a float32 point attribute written each frame. The rest positions are never touch
 import bpy
 import numpy as np
 
+from . import meshdata
+
 POSITIONS = "simplex_deformed"  # POINT FLOAT_VECTOR attribute holding the solved positions
 MODIFIER = "Simplex Deform"
 NODE_GROUP = "Simplex Deform Output"
@@ -61,9 +63,7 @@ def remove_output(obj):
     mod = find_modifier(obj)
     if mod is not None:
         obj.modifiers.remove(mod)
-    attr = obj.data.attributes.get(POSITIONS)
-    if attr is not None:
-        obj.data.attributes.remove(attr)
+    clear_positions(obj.data)
     group = bpy.data.node_groups.get(NODE_GROUP)
     if group is not None and group.users == 0:
         bpy.data.node_groups.remove(group)
@@ -71,12 +71,7 @@ def remove_output(obj):
 
 def write_positions(mesh, positions):
     """Write (n, 3) positions into the attribute, as float32 (DESIGN.md §2)."""
-    attr = mesh.attributes.get(POSITIONS)
-    if attr is not None and (attr.domain != "POINT" or attr.data_type != "FLOAT_VECTOR"):
-        mesh.attributes.remove(attr)
-        attr = None
-    if attr is None:
-        attr = mesh.attributes.new(POSITIONS, "FLOAT_VECTOR", "POINT")
+    attr = meshdata.ensure_attribute(mesh, POSITIONS, "FLOAT_VECTOR", "POINT")
     attr.data.foreach_set("vector", np.ascontiguousarray(positions, dtype=np.float32).ravel())
 
 

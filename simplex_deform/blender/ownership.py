@@ -36,15 +36,19 @@ def read_locked(mesh):
     return out
 
 
-def write_locked(mesh, locked):
-    attr = mesh.attributes.get(LOCKED)
-    if attr is None:
-        attr = mesh.attributes.new(LOCKED, "BOOLEAN", "FACE")
-    attr.data.foreach_set("value", np.asarray(locked, dtype=bool))
-
-
 def has_ownership(obj):
-    return meshdata.read_face_int(obj.data, OWNER) is not None and len(obj.simplex_deform.bones)
+    attr = obj.data.attributes.get(OWNER)
+    return (attr is not None and attr.domain == "FACE" and attr.data_type == "INT"
+            and len(obj.simplex_deform.bones) > 0)
+
+
+def remove_ownership(obj):
+    """Remove what segmentation stored (after a bind that segmented is undone by unbind or
+    fails)."""
+    attr = obj.data.attributes.get(OWNER)
+    if attr is not None:
+        obj.data.attributes.remove(attr)
+    obj.simplex_deform.bones.clear()
 
 
 def owners_for(obj, bone_names):

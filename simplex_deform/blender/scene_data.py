@@ -16,7 +16,6 @@ class MeshArrays:
     vertices: np.ndarray  # (n_welded, 3) rest positions, mesh local space
     polygons: tuple  # (corners into the welded vertices, loop_starts, loop_totals)
     weld_index: np.ndarray  # (n,) original vertex -> welded vertex
-    n_original: int
 
 
 def mesh_arrays(obj):
@@ -26,7 +25,7 @@ def mesh_arrays(obj):
     corners, starts, totals = meshdata.polygons(mesh)
     size = meshlib.bounding_diagonal(vertices) if len(vertices) else 0.0
     welded, index = meshlib.weld(vertices, WELD_TOLERANCE * max(size, 1e-12))
-    return MeshArrays(welded, (index[corners], starts, totals), index, len(vertices))
+    return MeshArrays(welded, (index[corners], starts, totals), index)
 
 
 @dataclass
@@ -34,7 +33,6 @@ class RigArrays:
     names: list
     skeleton: skel.Skeleton  # segments in the mesh's local space
     active: np.ndarray  # bones that may own faces
-    armature_to_mesh: np.ndarray
 
 
 def rig_arrays(mesh_obj, armature_obj, points=None, weights_hint=True):
@@ -43,7 +41,7 @@ def rig_arrays(mesh_obj, armature_obj, points=None, weights_hint=True):
     out of segmentation (imported rigs: glTF root joints, unweighted helpers)."""
     names, parents = rig.deform_bones(armature_obj)
     if not names:
-        return RigArrays([], None, np.zeros(0, bool), None)
+        return RigArrays([], None, np.zeros(0, bool))
     to_mesh = skel.space_map(*rig.world_matrices(mesh_obj, armature_obj))
     heads, tails = rig.rest_joints(armature_obj, names)
     hint = ~_empty_groups(mesh_obj, names) if weights_hint else None
@@ -51,7 +49,7 @@ def rig_arrays(mesh_obj, armature_obj, points=None, weights_hint=True):
         skel.apply_transform(to_mesh, heads), skel.apply_transform(to_mesh, tails), parents,
         points=points, active=hint,
     )
-    return RigArrays(names, skeleton, active, to_mesh)
+    return RigArrays(names, skeleton, active)
 
 
 def _empty_groups(obj, names):

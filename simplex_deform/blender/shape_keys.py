@@ -54,14 +54,7 @@ def read_shape_keys(obj):
                                 f"'{basis.name}': make it relative to the basis")
         offset = block_positions(block, n) - base
         if block.vertex_group:
-            weights = np.zeros(n)
-            members = meshdata.vertex_group_members(obj, block.vertex_group)
-            weights[members] = 1.0  # membership; partial weights are read below
-            group = obj.vertex_groups.get(block.vertex_group)
-            if group is not None:
-                for v in members:
-                    weights[v] = group.weight(int(v))
-            offset *= weights[:, None]
+            offset *= meshdata.vertex_group_weights(obj, [block.vertex_group])
         names.append(block.name)
         offsets.append(offset)
     return ShapeKeys(names, np.stack(offsets))

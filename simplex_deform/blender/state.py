@@ -78,9 +78,9 @@ def _rest_attribute(holder):
     return "pin_object_rest" if hasattr(holder, "pin_object_rest") else "rest_matrix"
 
 
-def fingerprint(obj):
+def fingerprint(obj, pin_members=None):
     """Hash of what a bind depends on: topology, rest shape, ownership, rig rest pose, settings,
-    pins."""
+    pins (`pin_members`, when the caller already read them), shape keys."""
     s = obj.simplex_deform
     h = hashlib.blake2b(digest_size=16)
     mesh = obj.data
@@ -98,7 +98,8 @@ def fingerprint(obj):
         h.update(heads.tobytes() + tails.tobytes() + parents.tobytes())
     h.update(repr((s.energy, round(s.beta, 12), s.bone_mode, s.twist, round(s.joint_blend, 12),
                    s.force_3d)).encode())
-    for pin_set, members in zip(pin_sets(obj), _pin_members(obj), strict=True):
+    members_of = _pin_members(obj) if pin_members is None else pin_members
+    for pin_set, members in zip(pin_sets(obj), members_of, strict=True):
         target = pin_set.target_object.name if pin_set.target_object else ""
         h.update(repr((pin_set.group, pin_set.target, target)).encode() + members.tobytes())
     if mesh.shape_keys is not None:
@@ -120,11 +121,11 @@ def check_bindable(obj):
 BIND_COUNT = [0]  # binds done in this session (tests check settings re-factorise only once)
 
 
-def _pins(obj, arrays, has_armature, record_rest):
+def _pins(obj, arrays, members_of, has_armature, record_rest):
     """Pinned welded vertices, their drivers, and the external drivers (kind, object, rest)."""
     pins, drivers, externals, taken = [], [], [], set()
     rest_driver = None
-    for pin_set, members in zip(pin_sets(obj), _pin_members(obj), strict=True):
+    for pin_set, members in zip(pin_sets(obj), members_of, strict=True):
         welded = [int(v) for v in np.unique(arrays.weld_index[members]) if int(v) not in taken]
         if not welded:
             continue
@@ -164,7 +165,8 @@ def bind_object(obj, progress=None, record_rest=False):
     arm = s.armature
     say(0.0, "reading the mesh")
     arrays = scene_data.mesh_arrays(obj)
-    pins, pin_driver, externals = _pins(obj, arrays, arm is not None, record_rest)
+    members = _pin_members(obj)
+    pins, pin_driver, externals = _pins(obj, arrays, members, arm is not None, record_rest)
     if arm is None and not externals:
         raise BindError(
             f"'{obj.name}' has no armature set: choose an armature, or pin vertices "
@@ -201,7 +203,7 @@ def bind_object(obj, progress=None, record_rest=False):
     _BINDINGS[obj.name_full] = Binding(
         deformer=deformer, weld_index=arrays.weld_index, bone_names=names,
         armature=arm.name if arm else None, externals=externals,
-        bone_mode=s.bone_mode, fingerprint=fingerprint(obj),
+        bone_mode=s.bone_mode, fingerprint=fingerprint(obj, members),
         n_vertices=len(obj.data.vertices), n_polygons=len(obj.data.polygons),
         shape_keys=keys,
         vertex_bone=shape_keys.vertex_bones(deformer, arrays.weld_index, owner)
@@ -315,10 +317,7 @@ def unbind_object(obj):
 
     bake.remove_bake(obj)
     if s.bind_added_ownership:
-        attr = obj.data.attributes.get(ownership.OWNER)
-        if attr is not None:
-            obj.data.attributes.remove(attr)
-        s.bones.clear()
+        ownership.remove_ownership(obj)
         s.bind_added_ownership = False
     s.is_bound = False
     s.status_faces = s.status_bones = 0
