@@ -41,12 +41,7 @@ class Case:
         first = np.full(len(arrays.vertices), -1)
         first[self.weld[::-1]] = np.arange(len(self.weld))[::-1]
         self.representative = first  # one original vertex per welded vertex
-        self.rest = self.welded(self.original_rest())
-
-    def original_rest(self):
-        co = np.empty(3 * len(self.obj.data.vertices))
-        self.obj.data.vertices.foreach_get("co", co)
-        return co.reshape(-1, 3)
+        self.rest = arrays.vertices
 
     def welded(self, positions):
         return positions[self.representative]
@@ -76,11 +71,10 @@ class Case:
     def positions(self):
         import bpy
 
+        from ..blender.meshdata import vertex_positions
+
         depsgraph = bpy.context.evaluated_depsgraph_get()
-        mesh = self.obj.evaluated_get(depsgraph).data
-        co = np.empty(3 * len(mesh.vertices))
-        mesh.vertices.foreach_get("co", co)
-        return self.welded(co.reshape(-1, 3))
+        return self.welded(vertex_positions(self.obj.evaluated_get(depsgraph).data))
 
 
 def measure(case, x, joint=None):

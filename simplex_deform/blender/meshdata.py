@@ -3,8 +3,9 @@
 import numpy as np
 
 
-def rest_vertices(mesh):
-    """(n, 3) float64 rest positions of a bpy Mesh, in its local space."""
+def vertex_positions(mesh):
+    """(n, 3) float64 vertex positions of a bpy Mesh in its local space (for an original mesh,
+    the rest shape)."""
     co = np.empty(3 * len(mesh.vertices), dtype=np.float64)
     mesh.vertices.foreach_get("co", co)
     return co.reshape(-1, 3)

@@ -21,7 +21,7 @@ class MeshArrays:
 def mesh_arrays(obj):
     """The rest mesh of a mesh object, welded along UV seams (DESIGN.md §2)."""
     mesh = obj.data
-    vertices = meshdata.rest_vertices(mesh)
+    vertices = meshdata.vertex_positions(mesh)
     corners, starts, totals = meshdata.polygons(mesh)
     size = meshlib.bounding_diagonal(vertices) if len(vertices) else 0.0
     welded, index = meshlib.weld(vertices, WELD_TOLERANCE * max(size, 1e-12))

@@ -84,7 +84,7 @@ def fingerprint(obj, pin_members=None):
     s = obj.simplex_deform
     h = hashlib.blake2b(digest_size=16)
     mesh = obj.data
-    h.update(meshdata.rest_vertices(mesh).tobytes())
+    h.update(meshdata.vertex_positions(mesh).tobytes())
     for a in meshdata.polygons(mesh):
         h.update(a.tobytes())
     owner = meshdata.read_face_int(mesh, ownership.OWNER)
