@@ -51,7 +51,6 @@ def fetch_wheels(platforms, wheel_dir, say=print):
     for platform in platforms:
         for python in PYTHONS:
             tag = python.replace(".", "")
-            before = set(wheel_dir.glob("*.whl"))
             cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:",
                    "--no-deps", "--python-version", python, "--implementation", "cp",
                    "--abi", f"cp{tag}", "--abi", "abi3", "--dest", str(wheel_dir)]
@@ -62,19 +61,20 @@ def fetch_wheels(platforms, wheel_dir, say=print):
             if done.returncode != 0:
                 raise PackageError(f"pip could not fetch wheels for {platform} / Python "
                                    f"{python}: {done.stderr.strip().splitlines()[-1]}")
-            names = [n.split("==")[0] for n in BUNDLED]
-            for name in names:
-                match = _wheels_for(wheel_dir, name, tag, PLATFORMS[platform])
+            for requirement in BUNDLED:
+                match = _wheels_for(wheel_dir, requirement, tag, PLATFORMS[platform])
                 if not match:
-                    raise PackageError(f"no {name} wheel for {platform} / Python {python}")
+                    raise PackageError(f"no {requirement} wheel for {platform} / "
+                                       f"Python {python}")
                 found.append(match[0])
-            del before
     return sorted(set(found))
 
 
-def _wheels_for(wheel_dir, name, tag, platform_tags):
+def _wheels_for(wheel_dir, requirement, tag, platform_tags):
+    """Cached wheels of exactly the pinned version (name==version) for one Python and platform."""
+    name, version = requirement.split("==")
     out = []
-    for w in sorted(pathlib.Path(wheel_dir).glob(f"{name}-*.whl")):
+    for w in sorted(pathlib.Path(wheel_dir).glob(f"{name}-{version}-*.whl")):
         parts = w.stem.split("-")
         python_tag, plat = parts[-3], parts[-1]
         python_ok = python_tag == f"cp{tag}" or (parts[-2] == "abi3" and
