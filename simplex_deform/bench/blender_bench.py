@@ -52,22 +52,17 @@ def measure(path, name, level, setting):
     import bpy
 
     obj, arm = prepare(path, level)
+    from ..blender import state
+    from ..blender.commands import animation_range, bind_meshes
+
     scene = bpy.context.scene
-    action = arm.animation_data.action if arm.animation_data else None
-    start, end = action.frame_range if action else (scene.frame_start, scene.frame_end)
+    start, end = animation_range(arm, scene)
     frames = [int(f) for f in np.linspace(start, end, FRAMES)]  # every frame a new pose
     armature_s = time_frames(scene, frames)
-    s = obj.simplex_deform
-    s.armature = arm
-    for key, value in SETTINGS[setting].items():
-        setattr(s, key, value)
-    bpy.context.view_layer.objects.active = obj
     t0 = time.perf_counter()
-    result = bpy.ops.simplex_deform.bind()
+    bind_meshes([obj], arm, SETTINGS[setting], say=lambda line: None)
     bind_s = time.perf_counter() - t0
-    if result != {"FINISHED"}:
-        raise RuntimeError(s.last_error)
-    from ..blender import state
+    s = obj.simplex_deform
 
     report = state.binding(obj).deformer.report
     simplex_s = time_frames(scene, frames)

@@ -58,15 +58,10 @@ class Case:
             live.show_viewport = live.show_render = False
 
     def use_simplex(self, energy, twist, joint_blend):
-        import bpy
+        from ..blender.commands import bind_meshes
 
-        s = self.obj.simplex_deform
-        s.armature = self.arm
-        s.energy, s.twist, s.joint_blend = energy, twist, joint_blend
-        s.beta = 1.0
-        bpy.context.view_layer.objects.active = self.obj
-        if bpy.ops.simplex_deform.bind() != {"FINISHED"}:
-            raise RuntimeError(s.last_error)
+        settings = {"energy": energy, "twist": twist, "joint_blend": joint_blend, "beta": 1.0}
+        bind_meshes([self.obj], self.arm, settings, say=lambda line: None)
 
     def positions(self):
         import bpy
@@ -246,15 +241,14 @@ def run_animations(data_dir, out_dir, say):
     import bpy
 
     rows, curves = [], {}
-    from ..blender.commands import import_skinned
+    from ..blender.commands import animation_range, import_skinned
 
     for rig in ANIMATED:
         obj, arm = import_skinned(os.path.join(data_dir, f"{rig}.glb"))
         scene = bpy.context.scene
         action = arm.animation_data.action if arm.animation_data else None
-        start, end = (action.frame_range if action is not None else
-                      (scene.frame_start, scene.frame_end))
-        frames = list(range(int(start), int(end) + 1, 5))
+        start, end = animation_range(arm, scene)
+        frames = list(range(start, end + 1, 5))
         case = Case(obj, arm)
         for method, activate in methods(case):
             activate()

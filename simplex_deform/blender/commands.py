@@ -100,6 +100,13 @@ def bind_meshes(meshes, armature, settings, say=print):
     return lines
 
 
+def animation_range(armature, scene):
+    """(first, last) frame of the armature's action, else the scene's range."""
+    action = armature.animation_data.action if armature.animation_data else None
+    start, end = action.frame_range if action is not None else (scene.frame_start, scene.frame_end)
+    return int(start), int(end)
+
+
 def parse_frames(text, scene):
     if not text:
         return scene.frame_start, scene.frame_end
