@@ -121,6 +121,8 @@ def bind(
         raise InvalidInputError(f"energy must be one of {ENERGIES}, got {energy!r}")
     if path not in PATHS:
         raise InvalidInputError(f"path must be one of {PATHS}, got {path!r}")
+    if phi_dtype not in ("float64", "float32"):
+        raise InvalidInputError(f"phi_dtype must be 'float64' or 'float32', got {phi_dtype!r}")
     if not np.isfinite(beta) or beta < 0:
         raise InvalidInputError(f"beta must be a finite number >= 0, got {beta}")
     settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), levels=levels)
@@ -232,8 +234,6 @@ def bind(
     deformer._factorise(solver)
     report.timings.factorisation = time.perf_counter() - t0
     say(0.7, "choosing the per-frame path")
-    if phi_dtype not in ("float64", "float32"):
-        raise InvalidInputError(f"phi_dtype must be 'float64' or 'float32', got {phi_dtype!r}")
     deformer.phi_dtype = np.dtype(phi_dtype)
     deformer._choose_path(path, phi_memory)
     report.timings.total = time.perf_counter() - t_start
