@@ -19,15 +19,16 @@ def _is_armature(_self, obj):
 
 
 def _rebind(self, context):
-    """A setting the bind depends on changed: re-factorise now (errors go to last_error)."""
+    """A setting the bind depends on changed: drop the binding and tag the object; the next
+    depsgraph update re-factorises once, however many settings changed (errors go to
+    last_error)."""
     if not self.is_bound:
         return
-    from . import handlers, state
+    from . import state
 
     obj = self.id_data
     state.forget(obj.name_full)
-    depsgraph = context.evaluated_depsgraph_get() if context is not None else None
-    handlers.solve(obj, depsgraph)
+    obj.update_tag()
 
 
 def _rebind_owner(self, context):
