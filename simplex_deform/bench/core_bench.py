@@ -66,7 +66,7 @@ def run_case(kind, count, setting):
     frame = {"solve": _median_frame_ms(d, poses, "solve")}
     if d.phi is None and d.phi_bytes() <= PHI_BENCH_BYTES:
         t0 = time.perf_counter()
-        d._build_phi()
+        d.build_phi()
         r.timings.phi = time.perf_counter() - t0
     if d.phi is not None:
         frame["phi"] = _median_frame_ms(d, poses, "phi")
@@ -85,7 +85,7 @@ def run_case(kind, count, setting):
 
 def _superlu_fill(deformer):
     """Fill of SuperLU's factor (cholespy does not report its own)."""
-    return SparseFactor(deformer._k_ff, "superlu").factor_nnz / deformer.report.system_nnz
+    return SparseFactor(deformer.free_matrix, "superlu").factor_nnz / deformer.report.system_nnz
 
 
 def _in_child(kind, count, setting):

@@ -7,7 +7,6 @@ is used is measured at bind.
 """
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,14 +14,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from . import mesh as meshlib
-from .errors import (
-    EmptyMeshError,
-    InvalidInputError,
-    OwnershipError,
-    SingularSystemError,
-    UnusedBoneWarning,
-)
-from .factor import SparseFactor
+from .constrained import precompute
+from .errors import EmptyMeshError, InvalidInputError, OwnershipError, SingularSystemError
 from .skeleton import as_transforms, bone_depths
 from .system import CORNERS, assemble, build_simplices
 from .targets import TargetSettings, build_drivers, driver_transforms
@@ -52,7 +45,9 @@ class BindReport:
     skipped_triangles: int = 0
     orphan_vertices: int = 0
     anchors: list = field(default_factory=list)
-    unused_bones: list = field(default_factory=list)
+    unused_bones: list = field(default_factory=list)  # bones that own no face (no effect)
+    pieces: int = 0  # connected pieces with faces
+    rigid_pieces: int = 0  # pieces owned by one bone: they move exactly with it
     drivers: int = 0
     system_nnz: int = 0
     factor_nnz: int | None = 0  # None when the backend does not say
@@ -81,6 +76,23 @@ def _faces_to_triangles(faces, n_vertices):
     return tris, np.arange(len(tris))
 
 
+@dataclass
+class RestMesh:
+    """The rest mesh as the solve sees it: non-degenerate triangles, their faces, owners and
+    connected pieces."""
+
+    vertices: np.ndarray  # (n, 3)
+    triangles: np.ndarray  # (m, 3)
+    triangle_face: np.ndarray  # (m,) source face of each triangle
+    owner: np.ndarray  # (m,) owner bone of each triangle (-1: none)
+    piece: np.ndarray  # (n,) connected piece of each vertex
+    dim: int
+
+    @property
+    def triangle_piece(self):
+        return self.piece[self.triangles[:, 0]]
+
+
 def bind(
     vertices,
     faces,
@@ -106,17 +118,64 @@ def bind(
 
     vertices (n, 3) rest positions; faces (m, 3) triangles or (corners, loop_starts, loop_totals)
     polygons (fan-triangulated); owner (faces,) bone index per face, -1 = no bone (the face keeps
-    its rest shape); skeleton a Skeleton or None (pins only). energy 'anchor' (one vertex per part
-    fixed to its bone) or 'beta' (translation term, dimensionless `beta` scaled by the bounding-box
-    diagonal squared). pins (p,) vertex indices with pin_drivers (p,): PIN_FOLLOWS_BONE or an
-    external driver index below `external_drivers`. dim 2 or 3 (None: 2 for a mesh in a z-plane).
-    solver: the factorisation backend (factor.py), 'auto' = the fastest installed.
-    phi_dtype: 'float64', or 'float32' to halve Φ's memory traffic when the result is only
-    displayed in float32 (Blender's output attribute); the solve path is always float64.
+    its rest shape); skeleton a Skeleton or None (pins only). energy 'anchor' (one vertex per
+    piece fixed to its bone) or 'beta' (translation term, dimensionless `beta` scaled by the
+    bounding-box diagonal squared). pins (p,) vertex indices with pin_drivers (p,):
+    PIN_FOLLOWS_BONE or an external driver index below `external_drivers`. dim 2 or 3 (None: 2
+    for a mesh in a z-plane). solver: the factorisation backend (factor.py), 'auto' = the
+    fastest installed. phi_dtype: 'float64', or 'float32' to halve Φ's memory traffic when the
+    result is only displayed in float32 (Blender's output attribute); the solve path is always
+    float64. A connected piece whose faces all belong to one bone (and holds no pin) moves
+    exactly with that bone (DESIGN.md §1.5).
     """
     t_start = time.perf_counter()
     report = BindReport()
     say = progress or (lambda fraction, text: None)
+    _check_options(energy, beta, path, phi_dtype)
+    settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), levels=levels)
+    mesh = _rest_mesh(vertices, faces, owner, skeleton, dim, report)
+    pins, pin_drivers = _check_pins(pins, pin_drivers, len(mesh.vertices), external_drivers)
+    if (mesh.owner < 0).all() and not (pin_drivers >= 0).any():
+        raise OwnershipError(
+            "no face is owned by a bone and no pin follows an object: run segmentation "
+            "(or assign faces to bones), or pin vertices to target objects"
+        )
+    say(0.05, "targets")
+    t0 = time.perf_counter()
+    targets = _target_points(mesh, skeleton, settings)
+    report.drivers = targets.drivers.count
+    report.orphan_vertices = len(targets.orphans)
+    constrained = _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta,
+                               report)
+    say(0.2, "assembly")
+    beta_eff = float(beta) / meshlib.bounding_diagonal(mesh.vertices) ** 2 \
+        if energy == "beta" else 0.0
+    system = assemble(build_simplices(mesh.vertices, mesh.triangles, mesh.dim),
+                      len(mesh.vertices), beta_eff)
+    report.timings.assembly = time.perf_counter() - t0
+    say(0.3, "factorisation")
+    t0 = time.perf_counter()
+    fixed = np.array(sorted(constrained), dtype=np.int64)
+    split = precompute(system.matrix, fixed, solver)
+    report.timings.factorisation = time.perf_counter() - t0
+    report.system_nnz = int(split.free_matrix.nnz)
+    if split.factor is not None:
+        report.factor_nnz = split.factor.factor_nnz
+        report.backend = split.factor.backend
+    t0 = time.perf_counter()
+    fixed_driver = np.array([constrained[int(v)] for v in split.fixed], dtype=np.int64)
+    deformer = SimplexDeformer(mesh, skeleton, settings, targets, int(external_drivers),
+                               system, split, fixed_driver, report)
+    report.timings.elimination = time.perf_counter() - t0
+    say(0.7, "choosing the per-frame path")
+    deformer.phi_dtype = np.dtype(phi_dtype)
+    deformer.choose_path(path, phi_memory)
+    report.timings.total = time.perf_counter() - t_start
+    say(1.0, "bound")
+    return deformer
+
+
+def _check_options(energy, beta, path, phi_dtype):
     if energy not in ENERGIES:
         raise InvalidInputError(f"energy must be one of {ENERGIES}, got {energy!r}")
     if path not in PATHS:
@@ -125,7 +184,10 @@ def bind(
         raise InvalidInputError(f"phi_dtype must be 'float64' or 'float32', got {phi_dtype!r}")
     if not np.isfinite(beta) or beta < 0:
         raise InvalidInputError(f"beta must be a finite number >= 0, got {beta}")
-    settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), levels=levels)
+
+
+def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
+    """Validate the inputs; drop degenerate triangles (counted); label connected pieces."""
     rest = meshlib.as_vertices(vertices, "rest vertices")
     n = len(rest)
     tris, tri_face = _faces_to_triangles(faces, n)
@@ -138,14 +200,12 @@ def bind(
         raise InvalidInputError(
             f"owner refers to bone {int(owner.max())}, but the skeleton has {n_bones} bones"
         )
-    pins, pin_drivers = _check_pins(pins, pin_drivers, n, external_drivers)
     if dim is None:
         dim = 2 if meshlib.is_planar_xy(rest) else 3
     if dim not in (2, 3):
         raise InvalidInputError(f"dim must be 2 or 3, got {dim}")
     if dim == 2 and not meshlib.is_planar_xy(rest):
         raise InvalidInputError("the 2D mode needs a mesh in its local XY plane (constant z)")
-
     degenerate = meshlib.degenerate_triangles(rest, tris)
     report.faces = n_faces
     report.skipped_triangles = int(degenerate.sum())
@@ -153,92 +213,81 @@ def bind(
     if len(tris) == 0:
         raise EmptyMeshError("every triangle of the mesh has zero area; nothing to deform")
     report.triangles = len(tris)
-    tri_owner = owner[tri_face]
-    if (tri_owner < 0).all() and not (pin_drivers >= 0).any():
-        raise OwnershipError(
-            "no face is owned by a bone and no pin follows an object: run segmentation "
-            "(or assign faces to bones), or pin vertices to target objects"
-        )
+    tri_owner = owner[tri_face].astype(np.int64)
     if n_bones:
         used = np.bincount(tri_owner[tri_owner >= 0], minlength=n_bones) > 0
         report.unused_bones = [int(b) for b in np.nonzero(~used)[0]]
-        if report.unused_bones:
-            warnings.warn(
-                f"{len(report.unused_bones)} bones own no face and have no effect: "
-                f"{report.unused_bones[:10]}",
-                UnusedBoneWarning,
-                stacklevel=2,
-            )
-    say(0.05, "simplices")
-    t0 = time.perf_counter()
-    simplices = build_simplices(rest, tris, dim)
-    report.timings.assembly = time.perf_counter() - t0
+    _, piece = meshlib.connected_components(n, tris)
+    return RestMesh(rest, tris, tri_face, tri_owner, piece, dim)
 
-    # Constrained vertices: pins, vertices no valid triangle touches, and the anchors.
-    used_vertex = np.zeros(n, bool)
-    used_vertex[tris.ravel()] = True
-    orphans = np.nonzero(~used_vertex)[0]
-    report.orphan_vertices = len(orphans)
-    face_area = meshlib.triangle_areas(rest, tris)
-    centroids = rest[tris].mean(axis=1)
+
+@dataclass
+class TargetPoints:
+    """The points whose drivers' maps define the targets: each triangle's corners, then one
+    point per orphan vertex; and the point each vertex follows when it is constrained."""
+
+    drivers: object  # targets.Drivers
+    points: np.ndarray  # (P, 3)
+    follow_point: np.ndarray  # (n,) point followed by each vertex
+    orphans: np.ndarray  # vertices no valid triangle touches
+
+
+def _target_points(mesh, skeleton, settings):
+    n, tris = len(mesh.vertices), mesh.triangles
+    area = meshlib.triangle_areas(mesh.vertices, tris)
+    centroids = mesh.vertices[tris].mean(axis=1)
+    used = np.zeros(n, bool)
+    used[tris.ravel()] = True
+    orphans = np.nonzero(~used)[0]
     # Each vertex follows the map of one simplex point: its corner in its largest incident
     # face, or (orphans) an extra point of the nearest face.
-    n_simplex_points = simplices.n_points
-    follow_point = _largest_incident_corner(n, tris, face_area)
+    follow = _largest_incident_corner(n, tris, area)
     point_face = np.repeat(np.arange(len(tris)), CORNERS)
-    points = simplices.points.reshape(-1, 3)
+    points = mesh.vertices[tris].reshape(-1, 3)
     if len(orphans):
-        follow_point[orphans] = n_simplex_points + np.arange(len(orphans))
-        point_face = np.concatenate([point_face, cKDTree(centroids).query(rest[orphans])[1]])
-        points = np.concatenate([points, rest[orphans]])
-    say(0.1, "targets")
-    drivers = build_drivers(skeleton, centroids, tri_owner, settings, points, point_face)
-    report.drivers = drivers.count
+        follow[orphans] = CORNERS * len(tris) + np.arange(len(orphans))
+        nearest = cKDTree(centroids).query(mesh.vertices[orphans])[1]
+        point_face = np.concatenate([point_face, nearest])
+        points = np.concatenate([points, mesh.vertices[orphans]])
+    drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
+                            piece=mesh.triangle_piece)
+    return TargetPoints(drivers, points, follow, orphans)
 
+
+def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, report):
+    """Constrained vertex -> driver (PIN_FOLLOWS_BONE or an external driver): pins, orphan
+    vertices, every vertex of a rigid piece (one owner, no pin: it moves exactly with its bone,
+    DESIGN.md §1.5), and one anchor per other piece (anchored energy)."""
     constrained = {int(v): int(d) for v, d in zip(pins, pin_drivers, strict=True)}
-    for v in orphans:
+    for v in targets.orphans:
         constrained.setdefault(int(v), PIN_FOLLOWS_BONE)
-    n_parts, part = meshlib.connected_components(n, tris)
-    pinned_parts = set(part[list(constrained)].tolist()) if constrained else set()
-    free_parts = [p for p in np.unique(part[tris[:, 0]]) if p not in pinned_parts]
-    if free_parts and (energy == "anchor"):
-        anchors = _part_anchors(rest, tris, face_area, part, free_parts, tri_owner, skeleton)
+    tri_piece = mesh.triangle_piece
+    n_pieces = int(mesh.piece.max()) + 1
+    lo = np.full(n_pieces, np.iinfo(np.int64).max)
+    hi = np.full(n_pieces, -2)
+    np.minimum.at(lo, tri_piece, mesh.owner)
+    np.maximum.at(hi, tri_piece, mesh.owner)
+    pinned = np.zeros(n_pieces, bool)
+    pinned[mesh.piece[list(constrained)]] = True
+    rigid = (lo == hi) & (lo >= 0) & ~pinned
+    for v in np.nonzero(rigid[mesh.piece])[0]:
+        constrained[int(v)] = PIN_FOLLOWS_BONE
+    with_faces = np.unique(tri_piece)
+    report.pieces = len(with_faces)
+    report.rigid_pieces = int(rigid.sum())
+    free_pieces = [p for p in with_faces if not pinned[p] and not rigid[p]]
+    if free_pieces and energy == "anchor":
+        area = meshlib.triangle_areas(mesh.vertices, mesh.triangles)
+        anchors = _piece_anchors(mesh, area, free_pieces, skeleton)
         for v in anchors:
             constrained[int(v)] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
-    elif free_parts and beta == 0:
+    elif free_pieces and beta == 0:
         raise SingularSystemError(
-            f"{len(free_parts)} part(s) of the mesh have nothing fixing their position: "
+            f"{len(free_pieces)} part(s) of the mesh have nothing fixing their position: "
             "use the anchored energy, pin at least one vertex of each part, or set beta > 0"
         )
-
-    say(0.2, "assembly")
-    t0 = time.perf_counter()
-    beta_eff = float(beta) / meshlib.bounding_diagonal(rest) ** 2 if energy == "beta" else 0.0
-    system = assemble(simplices, n, beta_eff)
-    report.timings.assembly += time.perf_counter() - t0
-
-    fixed = np.array(sorted(constrained), dtype=np.int64)
-    free = np.setdiff1d(np.arange(n), fixed)
-    fixed_driver = np.array([constrained[int(v)] for v in fixed], dtype=np.int64)
-    t0 = time.perf_counter()  # elimination of the constrained vertices (pins, anchors)
-    deformer = SimplexDeformer(
-        rest=rest, dim=dim, skeleton=skeleton, settings=settings, drivers=drivers,
-        external_drivers=int(external_drivers), system=system, free=free, fixed=fixed,
-        fixed_driver=fixed_driver, points=points, fixed_point=follow_point[fixed], report=report,
-        triangles=tris, triangle_face=tri_face,
-    )
-    report.timings.elimination = time.perf_counter() - t0
-    say(0.3, "factorisation")
-    t0 = time.perf_counter()
-    deformer._factorise(solver)
-    report.timings.factorisation = time.perf_counter() - t0
-    say(0.7, "choosing the per-frame path")
-    deformer.phi_dtype = np.dtype(phi_dtype)
-    deformer._choose_path(path, phi_memory)
-    report.timings.total = time.perf_counter() - t_start
-    say(1.0, "bound")
-    return deformer
+    return constrained
 
 
 def _check_pins(pins, pin_drivers, n, external):
@@ -274,15 +323,16 @@ def _largest_incident_corner(n, tris, area):
     return best
 
 
-def _part_anchors(rest, tris, area, part, parts, tri_owner, skeleton):
-    """One anchor per part (choice): the vertex nearest the area centroid of the part's faces
+def _piece_anchors(mesh, area, pieces, skeleton):
+    """One anchor per piece (choice): the vertex nearest the area centroid of the piece's faces
     owned by its root-most bone, so posing a limb leaves the body where it is."""
+    rest, tris, tri_owner = mesh.vertices, mesh.triangles, mesh.owner
     centroids = rest[tris].mean(axis=1)
-    tri_part = part[tris[:, 0]]
+    tri_piece = mesh.triangle_piece
     depth = bone_depths(skeleton.parents) if skeleton is not None else None
     anchors = []
-    for p in parts:
-        sel = tri_part == p
+    for p in pieces:
+        sel = tri_piece == p
         owned = sel & (tri_owner >= 0)
         if depth is not None and owned.any():
             root_depth = depth[tri_owner[owned]].min()
@@ -299,46 +349,56 @@ def _part_anchors(rest, tris, area, part, parts, tri_owner, skeleton):
 class SimplexDeformer:
     """A bound mesh: the cached factorisation, the driver maps and (maybe) Φ."""
 
-    def __init__(self, *, rest, dim, skeleton, settings, drivers, external_drivers, system, free,
-                 fixed, fixed_driver, points, fixed_point, report, triangles, triangle_face):
-        self.rest = rest
-        self.dim = dim
+    def __init__(self, mesh, skeleton, settings, targets, external_drivers, system, split,
+                 fixed_driver, report):
+        self.rest = mesh.vertices
+        self.dim = mesh.dim
         self.skeleton = skeleton
         self.settings = settings
-        self.drivers = drivers
+        self.drivers = targets.drivers
         self.external_drivers = external_drivers
-        self.free = free
-        self.fixed = fixed
+        self.triangles = mesh.triangles
+        self.triangle_face = mesh.triangle_face
+        self.split = split
         self.report = report
-        self.triangles = triangles
-        self.triangle_face = triangle_face
         self.phi = None
         self.phi_dtype = np.dtype(np.float64)
-        self._stride = dim + 1
-        self._k_total = drivers.count + external_drivers
+        self._stride = self.dim + 1
+        self._k_total = self.drivers.count + external_drivers
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(points, drivers.point_weights.tocoo())
+        point_map = self._point_map(targets.points, self.drivers.point_weights.tocoo())
         n_simplex = system.to_rhs.shape[1]
         self._simplex_point_map = point_map[:n_simplex]
-        rhs_of_theta = system.to_rhs @ self._simplex_point_map
+        fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
         follow = fixed_driver < 0
         external = sp.coo_matrix(
             (np.ones(int((~follow).sum())),
-             (np.nonzero(~follow)[0], drivers.count + fixed_driver[~follow])),
+             (np.nonzero(~follow)[0], self.drivers.count + fixed_driver[~follow])),
             shape=(len(fixed), self._k_total),
         )
         selector = sp.csr_matrix(
-            (np.ones(int(follow.sum())), (np.nonzero(follow)[0], fixed_point[follow])),
+            (np.ones(int(follow.sum())),
+             (np.nonzero(follow)[0], targets.follow_point[fixed][follow])),
             shape=(len(fixed), point_map.shape[0]),
         )
         self._fixed_map = (selector @ point_map
-                           + self._point_map(rest[fixed], external.tocoo())).tocsr()
-        k = system.matrix
-        self._k_ff = k[free][:, free].tocsc()
-        self._rhs_map = (rhs_of_theta[free] - k[free][:, fixed] @ self._fixed_map).tocsr()
-        report.system_nnz = int(self._k_ff.nnz)
-        self._factor = None
+                           + self._point_map(self.rest[fixed], external.tocoo())).tocsr()
+        self._rhs_map = split.reduce(system.to_rhs @ self._simplex_point_map,
+                                     self._fixed_map).tocsr()
+
+    @property
+    def fixed(self):
+        return self.split.fixed
+
+    @property
+    def free(self):
+        return self.split.free
+
+    @property
+    def free_matrix(self):
+        """K_ff, the matrix that is factorised (benchmarks report its fill)."""
+        return self.split.free_matrix
 
     def _point_map(self, points, weights):
         """Sparse (P, stride K) map from θ to the points' positions: row p holds
@@ -349,12 +409,6 @@ class SimplexDeformer:
         rows = np.repeat(weights.row, stride)
         cols = (stride * weights.col[:, None] + np.arange(stride)).ravel()
         return sp.csr_matrix((vals, (rows, cols)), shape=(len(points), stride * self._k_total))
-
-    def _factorise(self, backend):
-        if len(self.free):
-            self._factor = SparseFactor(self._k_ff, backend)
-            self.report.factor_nnz = self._factor.factor_nnz
-            self.report.backend = self._factor.backend
 
     # ---- per frame -------------------------------------------------------------------------
 
@@ -396,7 +450,7 @@ class SimplexDeformer:
             if len(self.fixed):
                 xy[self.fixed] = self._fixed_map @ theta
             if len(self.free):
-                xy[self.free] = self._factor.solve(self._rhs_map @ theta)
+                xy[self.free] = self.split.solve_free(self._rhs_map @ theta)
         if self.dim == 3:
             return xy
         return np.concatenate([xy, self.rest[:, 2:]], axis=1)
@@ -406,15 +460,16 @@ class SimplexDeformer:
     def phi_bytes(self):
         return self.phi_dtype.itemsize * len(self.rest) * self._stride * self._k_total
 
-    def _build_phi(self):
+    def build_phi(self):
+        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3)."""
         phi = np.empty((len(self.rest), self._stride * self._k_total))
         if len(self.fixed):
             phi[self.fixed] = self._fixed_map.toarray()
         if len(self.free):
-            phi[self.free] = self._factor.solve(self._rhs_map.toarray())
+            phi[self.free] = self.split.solve_free(self._rhs_map.toarray())
         self.phi = phi.astype(self.phi_dtype, copy=False)
 
-    def _choose_path(self, path, phi_memory):
+    def choose_path(self, path, phi_memory):
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
         is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3)."""
         report = self.report
@@ -427,7 +482,7 @@ class SimplexDeformer:
         )
         if want_phi:
             t0 = time.perf_counter()
-            self._build_phi()
+            self.build_phi()
             report.timings.phi = time.perf_counter() - t0
             report.frame_seconds["phi"] = _best_time(lambda: self._positions(theta, "phi"))
         if path == "auto":

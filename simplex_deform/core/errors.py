@@ -19,7 +19,3 @@ class OwnershipError(SimplexDeformError):
 
 class SingularSystemError(SimplexDeformError):
     """The energy has no unique minimiser (nothing fixes the mesh's position)."""
-
-
-class UnusedBoneWarning(UserWarning):
-    """A bone owns no face; it has no effect on the deformation."""

@@ -6,6 +6,11 @@ along the bone. Maps are evaluated for a small set of *drivers*, each an (owner,
 sample; a point's map is a fixed linear combination of at most two drivers (piecewise-linear in t),
 so every frame is linear in the drivers' transforms (the Φ path of DESIGN.md §1.3). With
 `levels=None` every point is its own driver: the exact maps.
+
+Twist spreading and joint blending act only where one connected piece of the mesh spans both
+bones of a joint (DESIGN.md §1.5): a face twists only when its piece also holds faces of its
+owner's parent, and blends only toward a neighbour bone that owns faces of its piece. A piece
+owned by one bone gets that bone's plain map.
 """
 
 from dataclasses import dataclass
@@ -57,6 +62,7 @@ class Drivers:
     neighbour: np.ndarray  # (K,) bone blended with, -1 = none
     side: np.ndarray  # (K,) SIDE_*
     t: np.ndarray  # (K,) parameter along the owner
+    twist: np.ndarray  # (K,) bool: the owner's twist is spread along it
     point_weights: sp.csr_matrix  # (P, K) from drivers to the maps at points; rows sum to 1
 
     @property
@@ -64,28 +70,52 @@ class Drivers:
         return len(self.owner)
 
 
-def face_parameters(skeleton, centroids, owner, settings, t_range=None):
-    """Each face's t along its owner, and its blend neighbour and side (rest geometry).
+def piece_bones(piece, owner, n_bones):
+    """Sorted keys piece * n_bones + bone of every (piece, bone) pair where the bone owns a face."""
+    owned = owner >= 0
+    return np.unique(piece[owned] * n_bones + owner[owned])
+
+
+def owns_in_piece(keys, piece, bones, n_bones):
+    """True where bone `bones[i]` owns some face of piece `piece[i]` (bone -1: False)."""
+    ok = bones >= 0
+    out = np.zeros(len(bones), bool)
+    out[ok] = np.isin(piece[ok] * n_bones + bones[ok], keys)
+    return out
+
+
+def face_parameters(skeleton, centroids, owner, settings, t_range=None, piece=None):
+    """Each face's t along its owner, its blend neighbour and side, and whether its owner's
+    twist is spread over it (rest geometry).
 
     t_range (lo, hi) per face, from its corners: a face overlapping a blend band blends even
-    when its centroid lies outside it (coarse meshes with faces longer than the band)."""
+    when its centroid lies outside it (coarse meshes with faces longer than the band).
+    piece (faces,) connected-piece label: a face blends or twists only with bones owning faces
+    of its own piece (None: the whole mesh is one piece)."""
     m = len(owner)
     t = np.ones(m)
     neighbour = np.full(m, -1, dtype=np.int64)
     side = np.zeros(m, dtype=np.int64)
+    twist = np.zeros(m, bool)
     owned = owner >= 0
     if skeleton is None or not owned.any():
-        return t, neighbour, side
+        return t, neighbour, side, twist
+    piece = np.zeros(m, dtype=np.int64) if piece is None else np.asarray(piece, np.int64)
     b = owner[owned]
     rel = centroids[owned] - skeleton.heads[b]
     t[owned] = np.clip((rel * skeleton.axes[b]).sum(axis=1) / skeleton.lengths[b], 0.0, 1.0)
+    parents = skeleton.parents
+    keys = piece_bones(piece, owner, skeleton.count)
+    parent_of_face = np.where(owned, parents[np.maximum(owner, 0)], -1)
+    with_parent = owns_in_piece(keys, piece, parent_of_face, skeleton.count)
+    if settings.twist:
+        twist = with_parent
     jb = settings.joint_blend
     if jb <= 0.0:
-        return t, neighbour, side
+        return t, neighbour, side, twist
     connected = skeleton.connected_to_parent()
-    parents = skeleton.parents
     t_lo, t_hi = (t, t) if t_range is None else t_range
-    u_head = np.where(owned & connected[np.maximum(owner, 0)], t_lo / jb, np.inf)
+    u_head = np.where(with_parent & connected[np.maximum(owner, 0)], t_lo / jb, np.inf)
     u_tail = np.full(m, np.inf)
     tail_child = np.full(m, -1, dtype=np.int64)
     children = np.nonzero(connected)[0]
@@ -96,6 +126,11 @@ def face_parameters(skeleton, centroids, owner, settings, t_range=None):
             continue
         dist = np.stack([segment_distance(centroids[faces], skeleton.heads[k], skeleton.tails[k])
                          for k in kids], axis=1)
+        in_piece = np.stack([owns_in_piece(keys, piece[faces], np.full(len(faces), k),
+                                           skeleton.count) for k in kids], axis=1)
+        dist[~in_piece] = np.inf
+        reach = np.isfinite(dist).any(axis=1)
+        faces, dist = faces[reach], dist[reach]
         tail_child[faces] = kids[np.argmin(dist, axis=1)]
         u_tail[faces] = (1.0 - t_hi[faces]) / jb
     head = (u_head < 1.0) & (u_head <= u_tail)
@@ -104,7 +139,7 @@ def face_parameters(skeleton, centroids, owner, settings, t_range=None):
     side[head] = SIDE_HEAD
     neighbour[tail] = tail_child[tail]
     side[tail] = SIDE_TAIL
-    return t, neighbour, side
+    return t, neighbour, side, twist
 
 
 def point_parameters(skeleton, points, bone):
@@ -129,16 +164,17 @@ def _group_samples(side, twist, jb, levels):
     return np.unique(np.concatenate([band, grid[inside]]))
 
 
-def _driver_key(bone, neighbour, side, t, jb):
+def _driver_key(bone, neighbour, side, t, twist, jb):
     """Samples outside a blend band are the bone's own map: share them with the unblended group."""
     if side == SIDE_HEAD and t >= jb or side == SIDE_TAIL and t <= 1.0 - jb:
-        return (bone, -1, SIDE_NONE, t)
-    return (bone, neighbour, side, t)
+        return (bone, -1, SIDE_NONE, t, twist)
+    return (bone, neighbour, side, t, twist)
 
 
-def build_drivers(skeleton, centroids, owner, settings, points, point_face):
+def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None):
     """Drivers for faces (owner per face, blend side from its centroid) and the weights of the
-    given points (each belonging to face point_face[p], usually its simplex points)."""
+    given points (each belonging to face point_face[p], usually its simplex points). piece
+    (faces,) the connected piece of each face (face_parameters)."""
     owner = np.asarray(owner, dtype=np.int64)
     p_owner = owner[point_face]
     t = np.ones(len(points))
@@ -149,12 +185,13 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face):
     t_hi = np.full(len(owner), -np.inf)
     np.minimum.at(t_lo, point_face, t)
     np.maximum.at(t_hi, point_face, t)
-    _, neighbour, side = face_parameters(skeleton, centroids, owner, settings, (t_lo, t_hi))
+    _, neighbour, side, twist = face_parameters(skeleton, centroids, owner, settings,
+                                                (t_lo, t_hi), piece)
     if settings.levels is None:
         weights = sp.identity(len(points), format="csr")
-        return Drivers(p_owner, neighbour[point_face], side[point_face], t, weights)
-    has_parent = (skeleton.parents >= 0) if skeleton is not None else np.zeros(0, bool)
-    keys = np.stack([owner, neighbour, side], axis=1)
+        return Drivers(p_owner, neighbour[point_face], side[point_face], t, twist[point_face],
+                       weights)
+    keys = np.stack([owner, neighbour, side, twist], axis=1)
     groups, group_of_face = np.unique(keys, axis=0, return_inverse=True)
     group_of_point = group_of_face.reshape(-1)[point_face]
     index = {}  # driver key -> driver number
@@ -162,11 +199,10 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face):
     jb = settings.joint_blend
     by_group = np.argsort(group_of_point, kind="stable")
     bounds = np.searchsorted(group_of_point[by_group], np.arange(len(groups) + 1))
-    for g, (b, n, s) in enumerate(groups):
+    for g, (b, n, s, tw) in enumerate(groups):
         pts = by_group[bounds[g]:bounds[g + 1]]
-        twist = settings.twist and b >= 0 and has_parent[b]
-        samples = _group_samples(s, twist, jb, settings.levels)
-        ids = np.array([index.setdefault(_driver_key(b, n, s, float(x), jb), len(index))
+        samples = _group_samples(s, bool(tw), jb, settings.levels)
+        ids = np.array([index.setdefault(_driver_key(b, n, s, float(x), int(tw), jb), len(index))
                         for x in samples])
         if len(samples) == 1:
             rows.append(pts)
@@ -179,14 +215,14 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face):
             rows += [pts, pts]
             cols += [ids[lo], ids[lo + 1]]
             vals += [1.0 - w, w]
-    table = np.array(list(index), dtype=np.float64).reshape(-1, 4)
+    table = np.array(list(index), dtype=np.float64).reshape(-1, 5)
     weights = sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(len(points), len(index)),
     )
     weights.eliminate_zeros()
     return Drivers(table[:, 0].astype(np.int64), table[:, 1].astype(np.int64),
-                   table[:, 2].astype(np.int64), table[:, 3], weights)
+                   table[:, 2].astype(np.int64), table[:, 3], table[:, 4] > 0, weights)
 
 
 def bone_twists(skeleton, transforms):
@@ -198,12 +234,13 @@ def bone_twists(skeleton, transforms):
     return np.where(parents >= 0, phi, 0.0)
 
 
-def _bone_map_at(skeleton, transforms, twists, bone, t):
+def _bone_map_at(skeleton, transforms, twist, bone, t):
     """Affine (3, 4) of `bone` at parameter t: its transform after the spread twist pre-rotation
-    Twist(-(1-t) phi) about its rest axis through its rest head (DESIGN.md §1.2)."""
+    Twist(-(1-t) phi) about its rest axis through its rest head (DESIGN.md §1.2); twist the
+    angle phi of each entry (0 where the twist is not spread)."""
     m = transforms[bone, :, :3]
     head = skeleton.heads[bone]
-    tw = axis_angle_matrix(skeleton.axes[bone], -(1.0 - t) * twists[bone])
+    tw = axis_angle_matrix(skeleton.axes[bone], -(1.0 - t) * twist)
     a = m @ tw
     moved_head = np.einsum("kij,kj->ki", m, head) + transforms[bone, :, 3]
     trans = moved_head - np.einsum("kij,kj->ki", a, head)
@@ -223,7 +260,8 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     twists = bone_twists(skeleton, transforms) if settings.twist else np.zeros(skeleton.count)
     idx = np.nonzero(owned)[0]
     b = drivers.owner[idx]
-    a_own, t_own = _bone_map_at(skeleton, transforms, twists, b, drivers.t[idx])
+    a_own, t_own = _bone_map_at(skeleton, transforms, twists[b] * drivers.twist[idx], b,
+                                drivers.t[idx])
     out[idx, :, :3] = a_own
     out[idx, :, 3] = t_own
     blend = drivers.side[idx] != SIDE_NONE
@@ -235,7 +273,8 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     # The joint is the child's rest head; the neighbour is taken at its end on the joint.
     joint = skeleton.heads[np.where(head_side, b, n)]
     a_o, t_o = a_own[blend], t_own[blend]
-    a_n, t_n = _bone_map_at(skeleton, transforms, twists, n, np.where(head_side, 1.0, 0.0))
+    # A child blended with shares this piece with its parent: its twist is spread here.
+    a_n, t_n = _bone_map_at(skeleton, transforms, twists[n], n, np.where(head_side, 1.0, 0.0))
     u = np.where(head_side, t, 1.0 - t) / settings.joint_blend
     alpha = 0.5 + 0.5 * _smoothstep(np.clip(u, 0.0, 1.0))
     r_o, p_o = polar(a_o)

@@ -12,7 +12,6 @@ from simplex_deform.core.errors import (
     InvalidInputError,
     OwnershipError,
     SingularSystemError,
-    UnusedBoneWarning,
 )
 from simplex_deform.core.skeleton import Skeleton, identity_transforms
 
@@ -37,11 +36,12 @@ def test_no_owned_faces(tube):
         bind(v, t, np.full(len(t), -1), sk)
 
 
-def test_a_bone_that_owns_nothing_warns(tube):
+def test_a_bone_that_owns_nothing_is_reported_not_warned(tube, recwarn):
+    # The Blender layer names such bones once per bind (issue: Real characters, item 7).
     v, t, sk, _ = tube
-    with pytest.warns(UnusedBoneWarning, match=r"\[1\]"):
-        report = bind(v, t, np.zeros(len(t), int), sk).report
+    report = bind(v, t, np.zeros(len(t), int), sk).report
     assert report.unused_bones == [1]
+    assert len(recwarn) == 0
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
