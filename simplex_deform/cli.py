@@ -4,23 +4,11 @@ on stderr and a non-zero exit code."""
 
 import argparse
 import os
-import pathlib
 import sys
 
-from .core.errors import SimplexDeformError
+from .core.errors import CommandError, SimplexDeformError
 
-PACKAGE_ROOT = pathlib.Path(__file__).resolve().parent.parent
-
-
-class CommandError(SimplexDeformError):
-    """A bad command-line input (missing file, unknown object, unsupported format)."""
-
-
-def default_data_dir():
-    for candidate in (PACKAGE_ROOT / "tests" / "data", PACKAGE_ROOT.parent / "shared" / "data"):
-        if (candidate / "CesiumMan.glb").exists():
-            return str(candidate)
-    return str(PACKAGE_ROOT / "tests" / "data")
+DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a checkout)
 
 
 def parser():
@@ -33,8 +21,9 @@ def parser():
 
     bind = commands.add_parser("bind", help="import or open a file, bind, save a .blend")
     bind.add_argument("input", help=".blend, .glb, .gltf or .fbx")
-    bind.add_argument("--mesh", help="the mesh to bind (default: every mesh skinned to the "
-                                     "armature)")
+    bind.add_argument("--mesh", action="append", default=None,
+                      help="a mesh to bind; repeat it or give a comma-separated list (default: "
+                           "every mesh the armature deforms through an Armature modifier)")
     bind.add_argument("--armature", help="the armature (default: the only one)")
     bind.add_argument("--energy", choices=["anchor", "beta"], help="energy (default: anchor)")
     bind.add_argument("--beta", type=float, help="β for the beta energy (default 1)")
@@ -42,6 +31,9 @@ def parser():
     bind.add_argument("--pin-target", choices=["bone", "rest", "object"])
     bind.add_argument("--pin-object", help="object the pins follow (--pin-target object)")
     bind.add_argument("--bone-mode", choices=["matrix", "segment"])
+    bind.add_argument("--ownership", choices=["auto", "weights", "geometry"],
+                      help="where each face's bone comes from (default auto: the rig's weights, "
+                           "geometry where a face has none)")
     bind.add_argument("--twist", action=argparse.BooleanOptionalAction, default=None,
                       help="twist spreading (default on)")
     bind.add_argument("--joint-blend", type=float, help="joint blend band, 0..0.5 (default 0.5)")
@@ -72,7 +64,8 @@ def parser():
     what.add_argument("--core-case", default=None, help=argparse.SUPPRESS)
     bench.add_argument("--sizes", default=None,
                        help="comma-separated vertex counts (default 1k,10k,50k,100k,200k)")
-    bench.add_argument("--data", default=None, help="folder of the glTF rigs")
+    bench.add_argument("--data", default=None,
+                       help=f"folder of the glTF rigs (default: {DEFAULT_DATA})")
     bench.add_argument("--out", default="out", help="folder for pictures (default: out)")
     bench.add_argument("--json", default=None, help="also write the rows to this JSON file")
 
@@ -99,7 +92,8 @@ def _bind_settings(args):
 
     return {"energy": upper(args.energy), "beta": args.beta, "pin_group": args.pins,
             "pin_target": upper(args.pin_target), "bone_mode": upper(args.bone_mode),
-            "twist": args.twist, "joint_blend": args.joint_blend}
+            "twist": args.twist, "joint_blend": args.joint_blend,
+            "ownership": upper(args.ownership)}
 
 
 def run(args, say=print):
@@ -122,7 +116,8 @@ def run(args, say=print):
             raise CommandError(f"--out must be a .blend file, got {args.out}")
         commands.load(args.input)
         armature = commands.find_armature(args.armature)
-        meshes = commands.find_meshes(armature, args.mesh)
+        names = [n.strip() for item in args.mesh or () for n in item.split(",") if n.strip()]
+        meshes, left_out = commands.find_meshes(armature, names)
         settings = _bind_settings(args)
         if args.pin_object:
             import bpy
@@ -131,7 +126,7 @@ def run(args, say=print):
             if target is None:
                 raise CommandError(f"no object named '{args.pin_object}'")
             settings["pin_object"] = target
-        commands.bind_meshes(meshes, armature, settings, say)
+        commands.bind_meshes(meshes, armature, settings, say, left_out)
         say(f"saved {commands.save(args.out)}")
     elif args.command == "bake":
         if not args.input.lower().endswith(".blend"):
@@ -162,7 +157,7 @@ def run_bench(args):
         core_bench.main(sizes=sizes, json_path=args.json)
     else:
         ensure_registered()
-        data = args.data or default_data_dir()
+        data = args.data or DEFAULT_DATA
         if not os.path.isdir(data):
             raise CommandError(f"no rig folder at {data}")
         if args.segmentation:

@@ -18,6 +18,30 @@ def import_rig(name):
     return mesh, arm
 
 
+def blender_bone_maps(obj, arm, names):
+    """(B, 3, 4) each bone's rest-to-pose map in obj's local space, straight from Blender's own
+    matrices (mathutils), independent of the extension's code."""
+    to_mesh = obj.matrix_world.inverted() @ arm.matrix_world
+    maps = []
+    for name in names:
+        d = arm.pose.bones[name].matrix @ arm.data.bones[name].matrix_local.inverted()
+        maps.append(np.array(to_mesh @ d @ to_mesh.inverted())[:3])
+    return np.array(maps)
+
+
+def counting(monkeypatch, module, name):
+    """Wrap module.name to count its calls; returns the list that grows by one per call."""
+    calls = []
+    original = getattr(module, name)
+
+    def wrapper(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, wrapper)
+    return calls
+
+
 def activate(obj):
     for o in bpy.context.view_layer.objects:
         o.select_set(False)

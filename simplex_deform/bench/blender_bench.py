@@ -52,7 +52,7 @@ def measure(path, name, level, setting):
     import bpy
 
     obj, arm = prepare(path, level)
-    from ..blender import state
+    from ..blender import registry
     from ..blender.commands import animation_range, bind_meshes
 
     scene = bpy.context.scene
@@ -64,7 +64,7 @@ def measure(path, name, level, setting):
     bind_s = time.perf_counter() - t0
     s = obj.simplex_deform
 
-    report = state.binding(obj).deformer.report
+    report = registry.get(obj).deformer.report
     simplex_s = time_frames(scene, frames)
     return {"mesh": name, "setting": setting, "vertices": len(obj.data.vertices),
             "faces": len(obj.data.polygons), "armature_ms": 1e3 * armature_s,

@@ -31,10 +31,10 @@ class Case:
     """One mesh object with an armature, its welded triangles and the ways to deform it."""
 
     def __init__(self, obj, arm):
-        from ..blender import scene_data
+        from ..blender import inputs
 
         self.obj, self.arm = obj, arm
-        arrays = scene_data.mesh_arrays(obj)
+        arrays = inputs.read_mesh(obj)
         corners, starts, totals = arrays.polygons
         self.tris, _ = triangulate_polygons(corners, starts, totals)
         self.weld = arrays.weld_index
@@ -66,7 +66,7 @@ class Case:
     def positions(self):
         import bpy
 
-        from ..blender.meshdata import vertex_positions
+        from ..blender.mesh_io import vertex_positions
 
         depsgraph = bpy.context.evaluated_depsgraph_get()
         return self.welded(vertex_positions(self.obj.evaluated_get(depsgraph).data))

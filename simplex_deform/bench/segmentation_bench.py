@@ -44,20 +44,20 @@ def scores(owner, reference, areas, parents):
 
 
 def measure_rig(path):
-    from ..blender import meshdata, raycast, scene_data
+    from ..blender import inputs, mesh_io, raycast
     from ..blender.commands import import_skinned
 
     obj, arm = import_skinned(path)
-    m = scene_data.mesh_arrays(obj)
-    r = scene_data.rig_arrays(obj, arm, points=m.vertices)
+    m = inputs.read_mesh(obj)
+    r = inputs.mesh_rig(obj, arm, m.vertices)
     corners, starts, totals = m.polygons
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     t0 = time.perf_counter()
     owner, report = seg.segment(m.vertices, m.polygons, r.skeleton, active=r.active,
                                 crossings=raycast.crossing_counter(m.vertices, tris))
     seconds = time.perf_counter() - t0
-    weights = meshdata.vertex_group_weights(obj, r.names)
-    orig_corners = meshdata.polygons(obj.data)[0]
+    weights = mesh_io.vertex_group_weights(obj, r.names)
+    orig_corners = mesh_io.polygons(obj.data)[0]
     reference = weight_owner(weights, orig_corners, starts, totals)
     _, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
     agree, gross = scores(owner, reference, areas, r.skeleton.parents)

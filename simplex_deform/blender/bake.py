@@ -6,15 +6,11 @@ import os
 import bpy
 import numpy as np
 
-from ..core.errors import SimplexDeformError
+from ..core.errors import BakeError
 from . import output
 
 CACHE_MODIFIER = "Simplex Deform Cache"
 PC2_MAGIC = b"POINTCACHE2\0"
-
-
-class BakeError(SimplexDeformError):
-    """The bake cannot be written (no file path, missing folder)."""
 
 
 def default_path(obj):

@@ -5,8 +5,8 @@ import os
 
 import bpy
 
-from ..cli import CommandError
-from . import bake, render
+from ..core.errors import CommandError
+from . import actions, bake, render
 
 IMPORTERS = {".glb": "gltf", ".gltf": "gltf", ".fbx": "fbx"}
 
@@ -62,42 +62,30 @@ def find_armature(name=None):
     return armatures[0]
 
 
-def find_meshes(armature, name=None):
-    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
-    if name:
-        match = [o for o in meshes if o.name == name]
-        if not match:
-            raise CommandError(f"no mesh named '{name}' (found: "
-                               f"{', '.join(o.name for o in meshes) or 'none'})")
-        return match
-    skinned = [o for o in meshes if any(m.type == "ARMATURE" and m.object == armature
-                                        for m in o.modifiers) or o.parent == armature]
-    skinned = [o for o in skinned if len(o.data.polygons)]
-    if not skinned:
-        raise CommandError(f"no mesh is skinned to '{armature.name}': give --mesh")
-    return skinned
+def find_meshes(armature, names=None):
+    """The meshes to bind: the named ones, or those the armature deforms through an Armature
+    modifier. Returns (meshes, [(mesh, why it is left out)])."""
+    bound, left = actions.rig_meshes(armature, bpy.context.scene)
+    if not names:
+        if not bound:
+            raise CommandError(f"no mesh is deformed by '{armature.name}' through an Armature "
+                               "modifier: give --mesh")
+        return bound, left
+    meshes = {o.name: o for o in bpy.context.scene.objects if o.type == "MESH"}
+    missing = [n for n in names if n not in meshes]
+    if missing:
+        raise CommandError(f"no mesh named '{missing[0]}' (found: "
+                           f"{', '.join(sorted(meshes)) or 'none'})")
+    return [meshes[n] for n in names], [(o, w) for o, w in left if o.name not in names]
 
 
-def bind_meshes(meshes, armature, settings, say=print):
-    """Bind each mesh with the given settings (names of Object.simplex_deform properties)."""
-    lines = []
-    for obj in meshes:
-        s = obj.simplex_deform
-        s.armature = armature
-        for key, value in settings.items():
-            if value is not None:
-                setattr(s, key, value)
-        bpy.context.view_layer.objects.active = obj
-        try:
-            result = bpy.ops.simplex_deform.bind()
-        except RuntimeError:
-            result = {"CANCELLED"}
-        if result != {"FINISHED"}:
-            raise CommandError(f"'{obj.name}': {s.last_error or 'bind failed'}")
-        lines.append(f"bound '{obj.name}': {s.status_faces} faces, {s.status_bones} bones, "
-                     f"{s.bind_seconds:.2f} s")
-        say(lines[-1])
-    return lines
+def bind_meshes(meshes, armature, settings, say=print, left_out=()):
+    """Bind each mesh (settings: names of Object.simplex_deform properties); say one line per
+    mesh bound and per mesh left out."""
+    summaries = actions.bind_meshes(meshes, armature, settings, say)
+    for obj, why in left_out:
+        say(f"left '{obj.name}' alone: {why}")
+    return summaries
 
 
 def animation_range(armature, scene):

@@ -5,7 +5,7 @@ import bpy
 from bpy.app.handlers import persistent
 
 from ..core.errors import SimplexDeformError
-from . import output, state
+from . import actions, registry
 
 _self_written = set()  # objects whose geometry update we caused by writing the output
 _render_lock = {}  # scene name -> use_lock_interface before the render started
@@ -17,32 +17,15 @@ def bound_objects(scene):
             and not o.simplex_deform.baked]
 
 
-def solve(obj, depsgraph=None):
-    """Solve one object; failures go to last_error and show the rest mesh, never raise."""
-    try:
-        if state.solve_object(obj, depsgraph) is not None:
-            _self_written.add(obj.name_full)
-        if obj.simplex_deform.last_error:
-            obj.simplex_deform.last_error = ""
-    except (SimplexDeformError, ValueError) as error:
-        report_failure(obj, error)
-
-
-def report_failure(obj, error):
-    message = str(error)
-    if obj.simplex_deform.last_error != message:
-        obj.simplex_deform.last_error = message
-        print(f"Simplex Deform: {obj.name}: {message}")
-    state.forget(obj.name_full)
-    if obj.mode != "EDIT":
-        output.clear_positions(obj.data)
+def solve(objects, depsgraph=None):
+    for obj in actions.solve(objects, depsgraph):
+        _self_written.add(obj.name_full)
 
 
 @persistent
 def on_frame_change(scene, depsgraph=None):
     objects = bound_objects(scene)
-    for obj in objects:
-        solve(obj, depsgraph)
+    solve(objects, depsgraph)
     if objects and depsgraph is not None and depsgraph.mode == "RENDER":
         # A render evaluates its own depsgraph before this handler: re-evaluate what we wrote.
         depsgraph.update()
@@ -51,8 +34,9 @@ def on_frame_change(scene, depsgraph=None):
 @persistent
 def on_depsgraph_update(scene, depsgraph):
     """Re-solve meshes whose armature, pin objects, shape keys or own transform changed
-    (posing, moving; a solve whose inputs did not change writes nothing); re-bind a mesh whose
-    rest data or settings changed (checked by fingerprint)."""
+    (posing, moving; a solve whose inputs did not change writes nothing). An edit of a bound
+    mesh's rest data or of its armature's rest pose goes through registry.refresh, the one
+    place that decides a binding is stale."""
     if bpy.app.is_job_running("RENDER"):
         return
     updated = set()
@@ -67,19 +51,28 @@ def on_depsgraph_update(scene, depsgraph):
                 _self_written.discard(original.name_full)
             else:
                 edited.add(original.name_full)
+        elif isinstance(id_, bpy.types.Armature):
+            edited.add(original.name_full)
     if not updated:
         return
+    todo = []
     for obj in bound_objects(scene):
         if not (_inputs_of(obj) & updated):
             continue
-        if obj.name_full in edited and obj.mode != "EDIT":
+        if obj.mode != "EDIT":
+            parts = []
+            if obj.name_full in edited:
+                parts.append("mesh")
+            arm = obj.simplex_deform.armature
+            if arm is not None and arm.data.name_full in edited:
+                parts.append("rig")
             try:
-                if state.is_stale(obj):
-                    state.forget(obj.name_full)
-            except (SimplexDeformError, ValueError) as error:
-                report_failure(obj, error)
+                registry.refresh(obj, parts)
+            except SimplexDeformError as error:
+                actions.report_failure(obj, error)
                 continue
-        solve(obj, depsgraph)
+        todo.append(obj)
+    solve(todo, depsgraph)
 
 
 def _inputs_of(obj):
@@ -91,18 +84,20 @@ def _inputs_of(obj):
     for other in (s.armature, s.pin_object, *(h.object for h in s.hooks)):
         if other is not None:
             names.add(other.name_full)
+    if s.armature is not None:
+        names.add(s.armature.data.name_full)
     return names
 
 
 @persistent
 def on_load(*_args):
-    state.clear()
+    registry.clear()
     _self_written.clear()
 
 
 @persistent
 def on_undo_redo(*_args):
-    state.clear()
+    registry.clear()
     _self_written.clear()
 
 
@@ -150,4 +145,4 @@ def register():
 def unregister():
     for name, function in HANDLERS:
         _remove(name, function)
-    state.clear()
+    registry.clear()

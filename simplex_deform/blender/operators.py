@@ -4,8 +4,8 @@ import bmesh
 import bpy
 from bpy.props import EnumProperty, FloatProperty
 
-from ..core.errors import SimplexDeformError
-from . import output, ownership, state
+from ..core.errors import BindError, SimplexDeformError
+from . import actions, ownership
 from .progress import Progress
 
 
@@ -39,8 +39,23 @@ def _fail(operator, obj, error):
     return {"CANCELLED"}
 
 
+def _report_summaries(operator, summaries, left_out=()):
+    """One INFO line per bound mesh; a warning naming bones that own nothing, once."""
+    for summary in summaries:
+        unused = summary.unused_bones
+        summary.unused_bones = []
+        operator.report({"INFO"}, summary.line())
+        if unused:
+            operator.report({"WARNING"}, f"'{summary.name}': bones owning no face (no effect): "
+                                         f"{', '.join(unused[:8])}"
+                                         + (f" and {len(unused) - 8} more" if len(unused) > 8
+                                            else ""))
+    for obj, why in left_out:
+        operator.report({"INFO"}, f"left '{obj.name}' alone: {why}")
+
+
 class SIMPLEX_OT_bind(_OnMesh, bpy.types.Operator):
-    """Bind the mesh to its armature: segment if needed, factorise, add the output modifier"""
+    """Bind the mesh to its armature: assign owners if needed, factorise, add the output"""
 
     bl_idname = "simplex_deform.bind"
     bl_label = "Bind"
@@ -48,25 +63,49 @@ class SIMPLEX_OT_bind(_OnMesh, bpy.types.Operator):
 
     def execute(self, context):
         obj = _mesh_object(context)
-        had_ownership = ownership.has_ownership(obj)
         try:
             with Progress(context, "Simplex Deform: bind") as progress:
-                report = state.bind_object(obj, progress, record_rest=True)
-            from . import bake
-
-            bake.remove_bake(obj)  # binding again means live output: a stale bake would hide it
-            output.add_modifier(obj)
-            state.disable_armature_modifiers(obj)
-            state.solve_object(obj)
-        except (SimplexDeformError, ValueError) as error:
-            if not had_ownership and obj.simplex_deform.bind_added_ownership:
-                ownership.remove_ownership(obj)
-                obj.simplex_deform.bind_added_ownership = False
-            state.forget(obj.name_full)
+                summary = actions.bind(obj, progress)
+        except SimplexDeformError as error:
             return _fail(self, obj, error)
-        s = obj.simplex_deform
-        self.report({"INFO"}, f"Bound '{obj.name}': {s.status_faces} faces, {s.status_bones} "
-                              f"bones, {s.bind_seconds:.2f} s ({report.path} path)")
+        _report_summaries(self, [summary])
+        return {"FINISHED"}
+
+
+def _rig_of(context):
+    obj = context.object
+    if obj is not None and obj.type == "ARMATURE":
+        return obj
+    if obj is not None and obj.type == "MESH":
+        return obj.simplex_deform.armature
+    return None
+
+
+class SIMPLEX_OT_bind_rig(bpy.types.Operator):
+    """Bind every mesh the armature deforms through an Armature modifier (meshes parented to
+    bones already move with the rig and are left alone)"""
+
+    bl_idname = "simplex_deform.bind_rig"
+    bl_label = "Bind All Meshes of the Armature"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _rig_of(context) is not None
+
+    def execute(self, context):
+        armature = _rig_of(context)
+        meshes, left_out = actions.rig_meshes(armature, context.scene)
+        if not meshes:
+            return _fail(self, None, BindError(
+                f"no mesh is deformed by '{armature.name}' through an Armature modifier"))
+        try:
+            with Progress(context, "Simplex Deform: bind") as progress:
+                summaries = actions.bind_meshes(meshes, armature, {}, say=lambda line: None,
+                                                progress=progress)
+        except SimplexDeformError as error:
+            return _fail(self, None, error)
+        _report_summaries(self, summaries, left_out)
         return {"FINISHED"}
 
 
@@ -83,12 +122,13 @@ class SIMPLEX_OT_unbind(bpy.types.Operator):
         return obj is not None and obj.simplex_deform.is_bound
 
     def execute(self, context):
-        state.unbind_object(_mesh_object(context))
+        actions.unbind(_mesh_object(context))
         return {"FINISHED"}
 
 
 class SIMPLEX_OT_segment(_OnMesh, bpy.types.Operator):
-    """Compute which deform bone owns each face (faces assigned by hand are kept)"""
+    """Compute which deform bone owns each face, from the rig's weights or the geometry (see
+    Ownership; faces assigned by hand are kept)"""
 
     bl_idname = "simplex_deform.segment"
     bl_label = "Segment"
@@ -98,20 +138,16 @@ class SIMPLEX_OT_segment(_OnMesh, bpy.types.Operator):
         obj = _mesh_object(context)
         s = obj.simplex_deform
         try:
-            state.check_bindable(obj)
-            if s.armature is None:
-                raise SimplexDeformError("set an armature first")
             with Progress(context, "Simplex Deform: segment") as progress:
-                report = ownership.segment_object(obj, s.armature, delta=s.delta,
-                                                  progress=progress)
+                report = actions.segment(obj, progress)
             if ownership.hide_segments(obj):
                 ownership.show_segments(obj)
-        except (SimplexDeformError, ValueError) as error:
+        except SimplexDeformError as error:
             return _fail(self, obj, error)
         s.last_error = ""
-        self.report({"INFO"}, f"Segmented {len(obj.data.polygons)} faces into "
-                              f"{len(s.bones)} bones (δ = {report.delta:.4g}, "
-                              f"{report.locked} locked, {report.by_geodesic} by geodesic rule)")
+        delta = f", δ = {report.delta:.4g}" if report.delta else ""
+        self.report({"INFO"}, f"Segmented {report.faces} faces into {len(s.bones)} bones "
+                              f"({report.summary()}{delta})")
         return {"FINISHED"}
 
 
@@ -180,14 +216,11 @@ class SIMPLEX_OT_set_energy(_OnMesh, bpy.types.Operator):
         obj = _mesh_object(context)
         s = obj.simplex_deform
         s.energy = self.energy
-        s.beta = self.beta
+        s.beta = self.beta  # the registry drops the binding; the next update binds once
         if s.is_bound:
-            try:
-                with Progress(context, "Simplex Deform: re-factorise") as progress:
-                    state.bind_object(obj, progress)
-                state.solve_object(obj)
-            except (SimplexDeformError, ValueError) as error:
-                return _fail(self, obj, error)
+            actions.solve([obj])
+            if s.last_error:
+                return _fail(self, obj, s.last_error)
         return {"FINISHED"}
 
 
@@ -270,7 +303,10 @@ class SIMPLEX_OT_hook_remove(bpy.types.Operator):
         obj = _mesh_object(context)
         obj.simplex_deform.hooks.remove(self.index)
         if obj.simplex_deform.is_bound:
-            state.forget(obj.name_full)
+            from . import registry
+
+            registry.refresh(obj, ("mesh",))
+            obj.update_tag()
         return {"FINISHED"}
 
 
@@ -297,7 +333,7 @@ class SIMPLEX_OT_bake(bpy.types.Operator):
             with Progress(context, "Simplex Deform: bake") as progress:
                 path, frames = bake.bake_object(context.scene, obj, self.filepath or None,
                                                 progress)
-        except (SimplexDeformError, ValueError, OSError) as error:
+        except (SimplexDeformError, OSError) as error:
             return _fail(self, obj, error)
         self.report({"INFO"}, f"Baked {frames} frames to {path}")
         return {"FINISHED"}
@@ -305,6 +341,7 @@ class SIMPLEX_OT_bake(bpy.types.Operator):
 
 CLASSES = (
     SIMPLEX_OT_bind,
+    SIMPLEX_OT_bind_rig,
     SIMPLEX_OT_unbind,
     SIMPLEX_OT_segment,
     SIMPLEX_OT_assign_faces,

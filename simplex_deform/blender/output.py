@@ -4,7 +4,7 @@ a float32 point attribute written each frame. The rest positions are never touch
 import bpy
 import numpy as np
 
-from . import meshdata
+from . import mesh_io
 
 POSITIONS = "simplex_deformed"  # POINT FLOAT_VECTOR attribute holding the solved positions
 MODIFIER = "Simplex Deform"
@@ -71,7 +71,7 @@ def remove_output(obj):
 
 def write_positions(mesh, positions):
     """Write (n, 3) positions into the attribute, as float32 (DESIGN.md §2)."""
-    attr = meshdata.ensure_attribute(mesh, POSITIONS, "FLOAT_VECTOR", "POINT")
+    attr = mesh_io.ensure_attribute(mesh, POSITIONS, "FLOAT_VECTOR", "POINT")
     attr.data.foreach_set("vector", np.ascontiguousarray(positions, dtype=np.float32).ravel())
 
 

@@ -1,39 +1,40 @@
-"""Bone ownership on the mesh (DESIGN.md §1.4): the FACE INT attribute `simplex_bone` indexing
-the bone-name table `Object.simplex_deform.bones`, the FACE BOOLEAN `simplex_locked` marking
-faces assigned by hand, and running segmentation."""
+"""Bone ownership on the mesh (DESIGN.md §1.4, §1.5): the FACE INT attribute `simplex_bone`
+indexing the bone-name table `Object.simplex_deform.bones`, `simplex_locked` marking faces
+assigned by hand and `simplex_owned` marking faces whose owner was assigned (a face added later
+is not, and takes its neighbours' owner). Computing it: from the rig's weights, from geometry,
+or both (Object.simplex_deform.ownership)."""
+
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import ownership as core_ownership
 from ..core import segmentation as seg
-from ..core.errors import SimplexDeformError
+from ..core.errors import BindError, BoneTableError
 from ..core.mesh import triangulate_polygons
-from . import meshdata, raycast, scene_data
-
-OWNER = "simplex_bone"
-LOCKED = "simplex_locked"
+from . import inputs, mesh_io, raycast
+from .inputs import LOCKED, OWNED, OWNER
 
 
-class BoneTableError(SimplexDeformError):
-    """The stored ownership names a bone the armature no longer has."""
+@dataclass
+class OwnershipReport:
+    faces: int = 0
+    by_weights: int = 0
+    by_geometry: int = 0
+    by_neighbours: int = 0  # unowned faces that took the owner around them
+    by_whole_piece: int = 0  # pieces with no owner at all, given to their nearest bone
+    locked: int = 0
+    delta: float = 0.0  # the segmentation's δ, when it ran
 
-
-def bone_table(obj):
-    return [item.name for item in obj.simplex_deform.bones]
-
-
-def set_bone_table(obj, names):
-    table = obj.simplex_deform.bones
-    table.clear()
-    for name in names:
-        table.add().name = name
-
-
-def read_locked(mesh):
-    attr = mesh.attributes.get(LOCKED)
-    out = np.zeros(len(mesh.polygons), dtype=bool)
-    if attr is not None and attr.domain == "FACE" and attr.data_type == "BOOLEAN":
-        attr.data.foreach_get("value", out)
-    return out
+    def summary(self):
+        parts = [f"{self.by_weights} from weights", f"{self.by_geometry} from geometry"]
+        if self.by_neighbours:
+            parts.append(f"{self.by_neighbours} from their neighbours")
+        if self.by_whole_piece:
+            parts.append(f"{self.by_whole_piece} in unweighted pieces by the nearest bone")
+        if self.locked:
+            parts.append(f"{self.locked} locked")
+        return ", ".join(parts)
 
 
 def has_ownership(obj):
@@ -43,25 +44,21 @@ def has_ownership(obj):
 
 
 def remove_ownership(obj):
-    """Remove what segmentation stored (after a bind that segmented is undone by unbind or
-    fails)."""
-    attr = obj.data.attributes.get(OWNER)
-    if attr is not None:
-        obj.data.attributes.remove(attr)
+    """Remove what bind or segment stored (undone by unbind, or after a failed bind)."""
+    for name in (OWNER, OWNED):
+        mesh_io.remove_attribute(obj.data, name)
     obj.simplex_deform.bones.clear()
 
 
-def owners_for(obj, bone_names):
-    """Each face's owner as an index into `bone_names` (-1 = none). Raises BoneTableError when a
-    face's bone is not among them (renamed or deleted), naming the bone."""
-    values = meshdata.read_face_int(obj.data, OWNER)
-    table = bone_table(obj)
-    if values is None or not table:
-        return None
+def resolve(values, owned, table, bone_names):
+    """Stored owners as indices into `bone_names` (-1: not assigned). Raises BoneTableError
+    when a face's bone is not among them (renamed or deleted), naming the bone."""
     lookup = {name: i for i, name in enumerate(bone_names)}
     mapping = np.array([lookup.get(name, -2) for name in table] + [-1], dtype=np.int64)
     values = np.where((values >= 0) & (values < len(table)), values, len(table))
     owner = mapping[values]
+    if owned is not None:
+        owner[~owned] = -1
     missing = np.unique(values[owner == -2])
     if len(missing):
         names = ", ".join(f"'{table[i]}'" for i in missing[:5])
@@ -73,56 +70,125 @@ def owners_for(obj, bone_names):
     return owner
 
 
-def store_owners(obj, owner, bone_names):
-    """Write owners (indices into bone_names) and make bone_names the table."""
-    set_bone_table(obj, bone_names)
-    meshdata.write_face_int(obj.data, OWNER, owner)
+def store(obj, owner, bone_names):
+    """Write owners (indices into bone_names), mark them assigned, make bone_names the table."""
+    table = obj.simplex_deform.bones
+    table.clear()
+    for name in bone_names:
+        table.add().name = name
+    mesh_io.write_face_int(obj.data, OWNER, owner)
+    mesh_io.write_face_bool(obj.data, OWNED, owner >= 0)
 
 
-def segment_object(obj, armature, delta=0.0, keep_locked=True, progress=None, arrays=None,
-                   rig=None):
-    """Run segmentation on a mesh object and store it; returns the SegmentationReport.
-    `arrays` / `rig` (scene_data) may be passed when the caller already read them."""
-    arrays = arrays or scene_data.mesh_arrays(obj)
-    rig = rig or scene_data.rig_arrays(obj, armature, points=arrays.vertices)
+def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, rig=None,
+            keep=None):
+    """Owner per face (indices into the rig's deform bones), every face owned. `keep` (faces,)
+    owners to keep (-1: compute), e.g. faces assigned by hand. Returns (owner, names, report)."""
+    say = progress or (lambda fraction, text: None)
+    mesh = mesh or inputs.read_mesh(obj)
+    rig = rig or inputs.read_rig(armature)
     if not rig.names:
-        raise SimplexDeformError(f"armature '{armature.name}' has no deform bones")
-    locked = read_locked(obj.data) if keep_locked else np.zeros(len(obj.data.polygons), bool)
-    locked_owner = None
-    if locked.any():
-        previous = owners_for(obj, rig.names)
-        if previous is None:
-            locked[:] = False
-        else:
-            locked_owner = previous
-            locked &= previous >= 0
-    corners, starts, totals = arrays.polygons
-    tris, _ = triangulate_polygons(corners, starts, totals)
-    owner, report = seg.segment(
-        arrays.vertices, arrays.polygons, rig.skeleton, active=rig.active,
-        crossings=raycast.crossing_counter(arrays.vertices, tris),
-        delta=delta if delta > 0 else None, locked=locked, locked_owner=locked_owner,
-        progress=progress,
-    )
-    store_owners(obj, owner, rig.names)
+        raise BindError(f"armature '{armature.name}' has no deform bones (enable Deform on the "
+                        "bones that should move the mesh)")
+    corners, starts, totals = mesh.polygons
+    n_faces = len(starts)
+    report = OwnershipReport(faces=n_faces)
+    owner = np.full(n_faces, -1, dtype=np.int64) if keep is None else keep.copy()
+    report.locked = int((owner >= 0).sum())
+    if source in ("AUTO", "WEIGHTS"):
+        weights = mesh_io.vertex_group_weights(obj, rig.names)
+        from_weights = core_ownership.owners_from_weights(weights, mesh.corners, starts, totals)
+        take = (owner < 0) & (from_weights >= 0)
+        owner[take] = from_weights[take]
+        report.by_weights = int(take.sum())
+    mesh_rig = inputs.mesh_rig(obj, armature, mesh.vertices, rig)
+    skeleton, active = mesh_rig.skeleton, mesh_rig.active
+    tris, tri_face = triangulate_polygons(corners, starts, totals)
+    if source in ("AUTO", "GEOMETRY") and (owner < 0).any():
+        say(0.2, "segmenting")
+        fixed = owner >= 0
+        geometric, seg_report = seg.segment(
+            mesh.vertices, mesh.polygons, skeleton, active=active,
+            crossings=raycast.crossing_counter(mesh.vertices, tris),
+            delta=delta if delta > 0 else None, locked=fixed, locked_owner=owner,
+            progress=lambda f, text: say(0.2 + 0.7 * f, text),
+        )
+        report.by_geometry = int((~fixed).sum())
+        report.delta = seg_report.delta
+        owner = geometric
+    if (owner < 0).any():
+        centroids, areas = seg.face_centroids_and_areas(mesh.vertices, tris, tri_face, n_faces)
+        _, piece = _pieces(mesh)
+        owner, report.by_neighbours, report.by_whole_piece = core_ownership.complete(
+            owner, seg.face_adjacency(corners, starts, totals, n_faces), piece, centroids,
+            areas, skeleton, active)
+    say(1.0, "owned")
+    return owner, rig.names, report
+
+
+def _pieces(mesh):
+    """(count, piece of each face) of the welded mesh."""
+    from ..core.mesh import connected_components
+
+    corners, starts, totals = mesh.polygons
+    tris, tri_face = triangulate_polygons(corners, starts, totals)
+    count, vertex_piece = connected_components(len(mesh.vertices), tris)
+    face_piece = np.zeros(len(starts), dtype=np.int64)
+    face_piece[tri_face] = vertex_piece[tris[:, 0]]
+    return count, face_piece
+
+
+def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=True):
+    """Compute and store the ownership (faces assigned by hand keep their bone)."""
+    mesh = inputs.read_mesh(obj)
+    rig = inputs.read_rig(armature)
+    keep = None
+    if keep_locked:
+        locked = mesh_io.read_face_bool(obj.data, LOCKED)
+        values = mesh_io.read_face_int(obj.data, OWNER)
+        if locked is not None and locked.any() and values is not None:
+            previous = resolve(values, None, [b.name for b in obj.simplex_deform.bones],
+                               rig.names)
+            keep = np.where(locked, previous, -1)
+    owner, names, report = compute(obj, armature, source, delta, progress, mesh, rig, keep)
+    store(obj, owner, names)
     return report
+
+
+def complete_stored(obj, bind_inputs, bone_names):
+    """The stored owners for a bind, with faces added since (not assigned) given the owner
+    around them and stored. Returns (owner, number of faces that were completed)."""
+    i = bind_inputs
+    owner = resolve(i.owner_values, i.owned, i.bone_table, bone_names)
+    missing = owner < 0
+    if not missing.any():
+        return owner, 0
+    corners, starts, totals = i.mesh.polygons
+    adjacency = seg.face_adjacency(corners, starts, totals, len(starts))
+    owner = core_ownership.spread_to_unowned(owner, adjacency)
+    if (owner < 0).any():
+        return None, int(missing.sum())  # a whole piece without owner: compute again
+    store(obj, owner, bone_names)
+    return owner, int(missing.sum())
 
 
 def assign_selected_faces(obj, bone_name, bm):
     """Edit mode: the selected faces of bmesh `bm` go to `bone_name` and are locked.
     Returns the number of faces assigned."""
-    names = bone_table(obj)
+    names = [b.name for b in obj.simplex_deform.bones]
     if bone_name not in names:
         names.append(bone_name)
         obj.simplex_deform.bones.add().name = bone_name
     index = names.index(bone_name)
     layer = bm.faces.layers.int.get(OWNER) or bm.faces.layers.int.new(OWNER)
     lock = bm.faces.layers.bool.get(LOCKED) or bm.faces.layers.bool.new(LOCKED)
+    owned = bm.faces.layers.bool.get(OWNED) or bm.faces.layers.bool.new(OWNED)
     count = 0
     for face in bm.faces:
         if face.select:
             face[layer] = index
             face[lock] = True
+            face[owned] = True
             count += 1
     return count
 
@@ -142,10 +208,10 @@ def show_segments(obj):
     """A CORNER colour attribute, one colour per owning bone (grey: no owner); made active so
     Solid view with Attribute colouring shows it. Returns the number of bones shown."""
     mesh = obj.data
-    values = meshdata.read_face_int(mesh, OWNER)
+    values = mesh_io.read_face_int(mesh, OWNER)
     if values is None:
-        raise SimplexDeformError("the mesh has no segmentation yet: run Segment first")
-    table = bone_table(obj)
+        raise BindError("the mesh has no segmentation yet: run Segment first")
+    table = [b.name for b in obj.simplex_deform.bones]
     palette = np.vstack([segment_colours(max(len(table), 1)), [0.5, 0.5, 0.5, 1.0]])
     values = np.where((values >= 0) & (values < len(table)), values, len(palette) - 1)
     totals = np.empty(len(mesh.polygons), dtype=np.int64)

@@ -18,24 +18,41 @@ def _is_armature(_self, obj):
     return obj.type == "ARMATURE"
 
 
-def _rebind(self, context):
-    """A setting the bind depends on changed: drop the binding and tag the object; the next
-    depsgraph update re-factorises once, however many settings changed (errors go to
-    last_error)."""
-    if not self.is_bound:
+def _refresh(settings, parts):
+    """A setting a bind depends on changed: the registry drops the binding if it differs and
+    the object is tagged, so the next depsgraph update re-factorises once, however many
+    settings changed (errors go to last_error)."""
+    if not settings.is_bound:
         return
-    from . import state
+    from . import registry
 
-    obj = self.id_data
-    state.forget(obj.name_full)
+    obj = settings.id_data
+    registry.refresh(obj, parts)
     obj.update_tag()
+
+
+def _rebind(self, context):
+    _refresh(self, ("settings", "rig"))
+
+
+def _pins_changed(self, context):
+    _refresh(self, ("mesh",))
 
 
 def _rebind_owner(self, context):
     """A hook changed: re-factorise the object that owns it."""
     obj = self.id_data
     if obj is not None and getattr(obj, "simplex_deform", None) is not None:
-        _rebind(obj.simplex_deform, context)
+        _refresh(obj.simplex_deform, ("mesh",))
+
+
+def _ownership_changed(self, context):
+    """Owners that bind assigned are assigned again from the new source on the next bind."""
+    if self.bind_added_ownership:
+        from . import ownership
+
+        ownership.remove_ownership(self.id_data)
+        _refresh(self, ("mesh",))
 
 
 class SIMPLEX_PG_bone(PropertyGroup):
@@ -98,12 +115,12 @@ class SIMPLEX_PG_settings(PropertyGroup):
         description="Use 3D simplices even for a flat mesh in its local XY plane",
     )
     pin_group: StringProperty(
-        update=_rebind,
+        update=_pins_changed,
         name="Pin Group", default="simplex_pins",
         description="Vertex group whose vertices are pinned",
     )
     pin_target: EnumProperty(
-        update=_rebind,
+        update=_pins_changed,
         name="Pin Target",
         items=[
             ("BONE", "Bone", "A pin moves with the bone that owns it"),
@@ -113,7 +130,21 @@ class SIMPLEX_PG_settings(PropertyGroup):
         default="BONE",
     )
     pin_object: PointerProperty(
-        update=_rebind,name="Pin Object", type=bpy.types.Object)
+        update=_pins_changed, name="Pin Object", type=bpy.types.Object)
+    ownership: EnumProperty(
+        update=_ownership_changed,
+        name="Ownership",
+        items=[
+            ("AUTO", "Auto", "The rig's skin weights where a face's vertices carry weight on "
+                             "deform bones, the geometric segmentation elsewhere"),
+            ("WEIGHTS", "Weights", "The deform bone with the largest summed weight over each "
+                                   "face's vertices (faces without weight: the owner around "
+                                   "them)"),
+            ("GEOMETRY", "Geometry", "The paper's segmentation for every face"),
+        ],
+        default="AUTO",
+        description="Where each face's owning bone comes from",
+    )
     delta: FloatProperty(
         name="δ", min=0.0, default=0.0, subtype="DISTANCE",
         description="Segmentation penalty per surface crossing and threshold "

@@ -1,4 +1,4 @@
-"""Exception types raised by the core. Each message says what went wrong and what to do."""
+"""Every exception type of Simplex Deform. Each message says what went wrong and what to do."""
 
 
 class SimplexDeformError(Exception):
@@ -19,3 +19,26 @@ class OwnershipError(SimplexDeformError):
 
 class SingularSystemError(SimplexDeformError):
     """The energy has no unique minimiser (nothing fixes the mesh's position)."""
+
+
+# Raised by the Blender layer and the command line (one error module, DESIGN.md §2).
+
+
+class BindError(SimplexDeformError):
+    """The object cannot be bound as it is; the message says why and what to do."""
+
+
+class BoneTableError(BindError):
+    """The stored ownership names a bone the armature no longer has."""
+
+
+class ShapeKeyError(BindError):
+    """The mesh's shape keys cannot be carried through the deformation."""
+
+
+class BakeError(SimplexDeformError):
+    """The bake cannot be written (no file path, missing folder)."""
+
+
+class CommandError(SimplexDeformError):
+    """A bad command-line input (missing file, unknown object, unsupported format)."""

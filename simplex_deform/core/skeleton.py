@@ -136,6 +136,11 @@ def apply_transform(transform, points):
     return np.asarray(points, dtype=np.float64) @ m[:, :3].T + m[:, 3]
 
 
+def apply_transforms(transforms, points):
+    """Apply each of (k, 3, 4) affine maps to its own point (k, 3)."""
+    return np.einsum("kij,kj->ki", transforms[:, :, :3], points) + transforms[:, :, 3]
+
+
 def segment_distance(points, head, tail):
     """Distance from each point (n, 3) to the segment head-tail."""
     axis = tail - head

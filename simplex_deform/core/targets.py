@@ -142,10 +142,15 @@ def face_parameters(skeleton, centroids, owner, settings, t_range=None, piece=No
     return t, neighbour, side, twist
 
 
+T_RANGE = (-1.0, 2.0)  # point parameters beyond the bone's ends, for blending across a joint
+
+
 def point_parameters(skeleton, points, bone):
-    """t in [0, 1] of each point projected on its bone's rest segment."""
+    """t of each point projected on its bone's rest axis (0 at the head, 1 at the tail), within
+    T_RANGE: a point past its bone's end (its owner's region reaches over the joint, as skin
+    weights often do) blends by how far past the joint it lies, not by where its owner ends."""
     rel = points - skeleton.heads[bone]
-    return np.clip((rel * skeleton.axes[bone]).sum(axis=1) / skeleton.lengths[bone], 0.0, 1.0)
+    return np.clip((rel * skeleton.axes[bone]).sum(axis=1) / skeleton.lengths[bone], *T_RANGE)
 
 
 def _group_samples(side, twist, jb, levels):
@@ -157,7 +162,7 @@ def _group_samples(side, twist, jb, levels):
     grid = np.linspace(0.0, 1.0, levels) if twist else np.array([0.0, 1.0])
     if side == SIDE_NONE:
         return grid if twist else np.array([1.0])
-    band = np.linspace(0.0, jb, max(4, int(np.ceil(levels * jb)) + 1))
+    band = np.linspace(-jb, jb, max(7, 2 * int(np.ceil(levels * jb)) + 1))
     if side == SIDE_TAIL:
         band = 1.0 - band
     inside = (grid > jb) if side == SIDE_HEAD else (grid < 1.0 - jb)
@@ -240,7 +245,7 @@ def _bone_map_at(skeleton, transforms, twist, bone, t):
     angle phi of each entry (0 where the twist is not spread)."""
     m = transforms[bone, :, :3]
     head = skeleton.heads[bone]
-    tw = axis_angle_matrix(skeleton.axes[bone], -(1.0 - t) * twist)
+    tw = axis_angle_matrix(skeleton.axes[bone], -(1.0 - np.clip(t, 0.0, 1.0)) * twist)
     a = m @ tw
     moved_head = np.einsum("kij,kj->ki", m, head) + transforms[bone, :, 3]
     trans = moved_head - np.einsum("kij,kj->ki", a, head)
@@ -275,8 +280,10 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     a_o, t_o = a_own[blend], t_own[blend]
     # A child blended with shares this piece with its parent: its twist is spread here.
     a_n, t_n = _bone_map_at(skeleton, transforms, twists[n], n, np.where(head_side, 1.0, 0.0))
-    u = np.where(head_side, t, 1.0 - t) / settings.joint_blend
-    alpha = 0.5 + 0.5 * _smoothstep(np.clip(u, 0.0, 1.0))
+    # Signed position from the joint in band widths: 0.5 at the joint, the neighbour's map
+    # past it (a face of the owner lying over the joint).
+    u = np.clip(np.where(head_side, t, 1.0 - t) / settings.joint_blend, -1.0, 1.0)
+    alpha = 0.5 + 0.5 * np.sign(u) * _smoothstep(np.abs(u))
     r_o, p_o = polar(a_o)
     r_n, p_n = polar(a_n)
     rot = matrix_from_quat(slerp(quat_from_matrix(r_n), quat_from_matrix(r_o), alpha))

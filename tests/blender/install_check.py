@@ -54,7 +54,8 @@ bpy.context.scene.frame_set(12)
 ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
 moved = np.array([v.co for v in ev.vertices]) - np.array([v.co for v in obj.data.vertices])
 result["moved"] = float(np.abs(moved).max())
-result["backend"] = __import__("bl_ext.user_default.simplex_deform.simplex_deform.blender.state",
-                               fromlist=["state"]).binding(obj).deformer.report.backend
+result["backend"] = __import__(
+    "bl_ext.user_default.simplex_deform.simplex_deform.blender.registry",
+    fromlist=["registry"]).get(obj).deformer.report.backend
 result["cholespy"] = sys.modules["cholespy"].__file__ if "cholespy" in sys.modules else None
 print("RESULT " + json.dumps(result))

@@ -7,6 +7,7 @@ import pytest
 from blender_helpers import (
     activate,
     bind,
+    blender_bone_maps,
     evaluated_positions,
     import_rig,
     rest_positions,
@@ -18,7 +19,7 @@ from blender_helpers import (
 def _deform_module(extension):
     import importlib
 
-    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.state")
+    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.registry")
 
 
 def _face_centroids(obj, positions):
@@ -39,8 +40,8 @@ def test_bound_rig_follows_its_skeleton_and_survives_save_and_reload(empty_scene
     assert bind(obj, arm) == {"FINISHED"}
     armature_mods = [m for m in obj.modifiers if m.type == "ARMATURE"]
     assert armature_mods and not any(m.show_viewport or m.show_render for m in armature_mods)
-    state = _deform_module(extension)
-    binding = state.binding(obj)
+    registry = _deform_module(extension)
+    binding = registry.get(obj)
     rest = rest_positions(obj)
     size = np.linalg.norm(np.ptp(rest, axis=0))
     frame = 12
@@ -48,7 +49,7 @@ def test_bound_rig_follows_its_skeleton_and_survives_save_and_reload(empty_scene
     posed = evaluated_positions(obj)
     assert np.abs(posed - rest).max() > 0.05 * size
     # Each bone's faces sit near where that bone's own transform puts them.
-    maps = state.bone_transforms(obj, binding)
+    maps = blender_bone_maps(obj, arm, binding.bone_names)
     owners = np.empty(len(obj.data.polygons), dtype=np.int32)
     obj.data.attributes["simplex_bone"].data.foreach_get("value", owners)
     table = [b.name for b in obj.simplex_deform.bones]
@@ -120,9 +121,9 @@ def _grid_with_armature(flat=True):
 
 def test_a_flat_mesh_uses_2d_simplices_unless_forced(empty_scene, extension):
     plane, arm = _grid_with_armature()
-    state = _deform_module(extension)
+    registry = _deform_module(extension)
     assert bind(plane, arm) == {"FINISHED"}
-    assert state.binding(plane).deformer.dim == 2
+    assert registry.get(plane).deformer.dim == 2
     arm.pose.bones["b"].rotation_mode = "XYZ"
     arm.pose.bones["b"].rotation_euler = (0.0, 0.0, 0.6)  # in the plane
     bpy.context.view_layer.update()
@@ -130,7 +131,7 @@ def test_a_flat_mesh_uses_2d_simplices_unless_forced(empty_scene, extension):
     assert np.abs(posed[:, 2]).max() < 1e-6 and np.abs(posed - rest_positions(plane)).max() > 0.3
     plane.simplex_deform.force_3d = True
     assert bind(plane) == {"FINISHED"}
-    assert state.binding(plane).deformer.dim == 3
+    assert registry.get(plane).deformer.dim == 3
 
 
 def test_undo_after_bind_restores_the_previous_state(empty_scene):

@@ -37,20 +37,20 @@ def test_unregister_leaves_nothing_and_register_again_works(extension):
 def _state(extension):
     import importlib
 
-    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.state")
+    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.registry")
 
 
 def test_a_setting_change_refactorises_and_a_pose_change_only_resolves(empty_scene, extension):
     obj, arm = import_rig("RiggedSimple")
     assert bind(obj, arm) == {"FINISHED"}
     state = _state(extension)
-    first = state.binding(obj)
+    first = state.get(obj)
     bpy.context.scene.frame_set(20)
-    assert state.binding(obj) is first  # the pose changed: same factorisation
+    assert state.get(obj) is first  # the pose changed: same factorisation
     posed = evaluated_positions(obj)
     obj.simplex_deform.joint_blend = 0.0
     bpy.context.view_layer.update()
-    second = state.binding(obj)
+    second = state.get(obj)
     assert second is not None and second is not first
     assert second.deformer.settings.joint_blend == 0.0
     assert np.abs(evaluated_positions(obj) - posed).max() > 1e-3

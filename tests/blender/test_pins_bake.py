@@ -11,6 +11,8 @@ import pytest
 from blender_helpers import (
     activate,
     bind,
+    blender_bone_maps,
+    counting,
     cylinder_rig,
     evaluated_positions,
     import_rig,
@@ -21,7 +23,11 @@ from blender_helpers import (
 
 
 def _state(extension):
-    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.state")
+    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.registry")
+
+
+def _core_deformer(extension):
+    return importlib.import_module(extension.__name__ + ".simplex_deform.core.deformer")
 
 
 def _bend(arm, degrees):
@@ -49,7 +55,8 @@ def _pin_in_edit_mode(obj, predicate, pin=True):
 
 
 @pytest.mark.parametrize("target", ["BONE", "REST", "OBJECT"])
-def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extension, target):
+def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extension, target,
+                                                             monkeypatch):
     cyl, arm = cylinder_rig()
     hook = bpy.data.objects.new("hook", None)
     bpy.context.scene.collection.objects.link(hook)
@@ -58,19 +65,19 @@ def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extens
     s.pin_object = hook
     assert bind(cyl, arm) == {"FINISHED"}
     state = _state(extension)
-    binds = state.BIND_COUNT[0]
+    binds = counting(monkeypatch, _core_deformer(extension), "bind")
     pinned = _pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.55) & (p[:, 2] < 1.65))
     rest = rest_positions(cyl)
     bpy.context.view_layer.update()
-    assert state.BIND_COUNT[0] == binds + 1  # pinning re-factorised once
+    assert len(binds) == 1  # pinning re-factorised once
     for degrees, offset in ((30.0, (0.2, 0.0, 0.1)), (70.0, (-0.3, 0.4, 0.0))):
         hook.location = offset
         hook.rotation_euler = (0.0, 0.0, np.radians(degrees))
         _bend(arm, degrees)
         x = evaluated_positions(cyl)[pinned]
         if target == "BONE":
-            maps = state.bone_transforms(cyl, state.binding(cyl))
-            up = state.binding(cyl).bone_names.index("upper")
+            maps = blender_bone_maps(cyl, arm, ["upper"])
+            up = 0
             expected = rest[pinned] @ maps[up, :, :3].T + maps[up, :, 3]
         elif target == "REST":
             expected = rest[pinned]
@@ -78,11 +85,11 @@ def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extens
             m = np.array(hook.matrix_world)
             expected = rest[pinned] @ m[:3, :3].T + m[:3, 3]
         assert np.abs(x - expected).max() < 1e-5
-    assert state.BIND_COUNT[0] == binds + 1  # frames only re-solve
+    assert len(binds) == 1  # frames only re-solve
     _pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.55) & (p[:, 2] < 1.65), pin=False)
     bpy.context.view_layer.update()
-    assert state.BIND_COUNT[0] == binds + 2
-    assert len(state.binding(cyl).deformer.fixed) <= 1  # only the anchor is left
+    assert len(binds) == 2
+    assert len(state.get(cyl).deformer.fixed) <= 1  # only the anchor is left
 
 
 def _stretch_pose(arm, amount):
@@ -99,7 +106,7 @@ def test_beta_follows_bone_translations_more_as_it_grows(empty_scene, extension)
     s.energy = "BETA"
     s.twist, s.joint_blend = False, 0.0
     assert bind(cyl, arm) == {"FINISHED"}
-    assert len(state.binding(cyl).deformer.fixed) == 0  # no anchor
+    assert len(state.get(cyl).deformer.fixed) == 0  # no anchor
     _stretch_pose(arm, 0.4)
     rest = rest_positions(cyl)
     top = rest[:, 2] > 1.5

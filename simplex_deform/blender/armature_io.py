@@ -1,5 +1,5 @@
 """Reading an armature's deform bones into arrays (DESIGN.md §2). The maps between spaces are
-composed in core (skeleton.blender_transforms); this module only reads."""
+composed in core (core/binding.py); this module only reads."""
 
 import numpy as np
 
@@ -24,9 +24,8 @@ def _matrix(m):
     return np.array(m, dtype=np.float64)
 
 
-def world_matrices(mesh_obj, armature_obj):
-    """(mesh world matrix, armature world matrix), 4x4 each."""
-    return _matrix(mesh_obj.matrix_world), _matrix(armature_obj.matrix_world)
+def world_matrix(obj):
+    return _matrix(obj.matrix_world)
 
 
 def rest_joints(armature_obj, names):

@@ -11,6 +11,13 @@ def vertex_positions(mesh):
     return co.reshape(-1, 3)
 
 
+def block_positions(block, n):
+    """(n, 3) positions of a shape key block."""
+    co = np.empty(3 * n, dtype=np.float64)
+    block.data.foreach_get("co", co)
+    return co.reshape(n, 3)
+
+
 def polygons(mesh):
     """(corner_vertices, loop_starts, loop_totals) int64 arrays, as Blender stores faces."""
     corners = np.empty(len(mesh.loops), dtype=np.int64)
@@ -29,26 +36,16 @@ def vertex_group_weights(obj, names):
     weights = np.zeros((len(obj.data.vertices), len(names)), dtype=np.float32)
     if not column:
         return weights
+    rows, cols, vals = [], [], []
     for v in obj.data.vertices:
         for g in v.groups:
             k = column.get(g.group)
             if k is not None:
-                weights[v.index, k] = g.weight
+                rows.append(v.index)
+                cols.append(k)
+                vals.append(g.weight)
+    weights[rows, cols] = vals
     return weights
-
-
-def weighted_groups(obj, names):
-    """The names among `names` whose vertex group gives some vertex a weight > 0 (stops as soon
-    as all are found)."""
-    wanted = {g.index: g.name for g in obj.vertex_groups if g.name in names}
-    found = set()
-    for v in obj.data.vertices:
-        for g in v.groups:
-            if g.weight > 0 and g.group in wanted:
-                found.add(wanted.pop(g.group))
-        if not wanted:
-            break
-    return found
 
 
 def read_face_int(mesh, name):
@@ -73,6 +70,27 @@ def ensure_attribute(mesh, name, data_type, domain):
 def write_face_int(mesh, name, values):
     attr = ensure_attribute(mesh, name, "INT", "FACE")
     attr.data.foreach_set("value", np.asarray(values, dtype=np.int32))
+
+
+def read_face_bool(mesh, name):
+    """A FACE-domain BOOLEAN attribute as a bool array, or None when it does not exist."""
+    attr = mesh.attributes.get(name)
+    if attr is None or attr.domain != "FACE" or attr.data_type != "BOOLEAN":
+        return None
+    out = np.zeros(len(mesh.polygons), dtype=bool)
+    attr.data.foreach_get("value", out)
+    return out
+
+
+def write_face_bool(mesh, name, values):
+    attr = ensure_attribute(mesh, name, "BOOLEAN", "FACE")
+    attr.data.foreach_set("value", np.asarray(values, dtype=bool))
+
+
+def remove_attribute(mesh, name):
+    attr = mesh.attributes.get(name)
+    if attr is not None:
+        mesh.attributes.remove(attr)
 
 
 def vertex_group_members(obj, name):

@@ -1,0 +1,294 @@
+"""What the extension does, as plain functions with their rollback (DESIGN.md §2): bind,
+unbind, solve a frame, segment. Operators, handlers and the command line all call these; none
+goes through `bpy.ops` to reach another.
+
+A bind is one read (inputs.read_bind_inputs), one core call (core.deformer.bind), one store
+(registry). A frame is, per armature, one pose read, one core call per mesh
+(core.binding.MeshBinding.deform) and one write per mesh.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core import deformer as core_deformer
+from ..core.binding import CarriedKeys, MeshBinding, vertex_bones
+from ..core.errors import BindError, SimplexDeformError
+from ..core.mesh import is_planar_xy
+from . import inputs, output, ownership, registry
+
+
+def check_bindable(obj):
+    if obj is None or obj.type != "MESH":
+        raise BindError("select a mesh object to bind")
+    if obj.mode == "EDIT":
+        raise BindError(f"'{obj.name}' is in Edit Mode: leave Edit Mode to bind")
+    if len(obj.data.polygons) == 0:
+        raise BindError(f"'{obj.name}' has no faces to deform")
+
+
+@dataclass
+class BindSummary:
+    name: str
+    faces: int = 0
+    bones: int = 0
+    seconds: float = 0.0
+    path: str = ""
+    pieces: int = 0
+    rigid_pieces: int = 0
+    ownership: str = ""  # how faces got their owner, when bind assigned it
+    unused_bones: list = field(default_factory=list)  # names
+
+    def line(self):
+        text = (f"bound '{self.name}': {self.faces} faces, {self.bones} bones, "
+                f"{self.pieces} pieces ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
+        if self.ownership:
+            text += f"; owners: {self.ownership}"
+        if self.unused_bones:
+            shown = ", ".join(self.unused_bones[:8])
+            more = f" and {len(self.unused_bones) - 8} more" if len(self.unused_bones) > 8 else ""
+            text += f"; bones owning no face (no effect): {shown}{more}"
+        return text
+
+
+def bind_object(obj, progress=None, record_rest=False):
+    """Bind one mesh (assigning ownership first when it has none); returns a BindSummary.
+    record_rest: take the hook objects' current placement as their rest (an explicit bind)."""
+    say = progress or (lambda fraction, text: None)
+    check_bindable(obj)
+    s = obj.simplex_deform
+    arm = s.armature
+    summary = BindSummary(obj.name)
+    if arm is not None and not ownership.has_ownership(obj):
+        say(0.0, "owners")
+        report = ownership.assign(obj, arm, s.ownership, s.delta,
+                                  lambda f, text: say(0.3 * f, text))
+        s.bind_added_ownership = True
+        summary.ownership = report.summary()
+    say(0.3, "reading")
+    bound = inputs.read_bind_inputs(obj, record_rest)
+    if arm is None and not bound.targets:
+        raise BindError(
+            f"'{obj.name}' has no armature set: choose an armature, or pin vertices "
+            f"(group '{s.pin_group}') to a target object"
+        )
+    names = bound.rig.names if bound.rig is not None else []
+    if arm is not None and not names:
+        raise BindError(f"armature '{arm.name}' has no deform bones (enable Deform on the "
+                        "bones that should move the mesh)")
+    owner = np.full(len(obj.data.polygons), -1, dtype=np.int64)
+    skeleton = None
+    if arm is not None:
+        owner, completed = ownership.complete_stored(obj, bound, names)
+        if owner is None:  # a new piece with no owner: assign again, keeping what was there
+            ownership.assign(obj, arm, s.ownership, s.delta)
+            bound = inputs.read_bind_inputs(obj, record_rest)
+            owner, _ = ownership.complete_stored(obj, bound, names)
+        elif completed:
+            bound = inputs.read_bind_inputs(obj, record_rest)
+        skeleton = inputs.mesh_rig(obj, arm, bound.mesh.vertices, bound.rig).skeleton
+    dim = 3 if s.force_3d or not is_planar_xy(bound.mesh.vertices) else 2
+    t0 = time.perf_counter()
+    deformer = core_deformer.bind(
+        bound.mesh.vertices, bound.mesh.polygons, owner, skeleton,
+        energy=s.energy.lower(), beta=s.beta, pins=bound.pins, pin_drivers=bound.pin_drivers,
+        external_drivers=len(bound.targets), twist=s.twist, joint_blend=s.joint_blend,
+        dim=dim, phi_dtype="float32",  # the output attribute is float32 (DESIGN.md §2)
+        progress=lambda f, text: say(0.35 + 0.6 * f, text),
+    )
+    keys = None
+    if bound.shape_keys is not None:
+        keys = CarriedKeys(bound.shape_keys.offsets,
+                           vertex_bones(deformer, bound.mesh.weld_index, owner))
+    core = MeshBinding(deformer, bound.mesh.weld_index,
+                       bound.rig.rest_matrices if bound.rig is not None else None,
+                       s.bone_mode, tuple(bound.target_rests), keys)
+    registry.store(obj, registry.Binding(
+        core=core, bone_names=names, armature=bound.armature, targets=bound.targets,
+        key_names=bound.shape_keys.names if bound.shape_keys is not None else [],
+        fingerprints=bound.fingerprints, n_vertices=len(obj.data.vertices),
+        n_polygons=len(obj.data.polygons)))
+    r = deformer.report
+    summary.faces, summary.bones = len(obj.data.polygons), len(names)
+    summary.seconds = time.perf_counter() - t0
+    summary.path, summary.pieces, summary.rigid_pieces = r.path, r.pieces, r.rigid_pieces
+    summary.unused_bones = [names[b] for b in r.unused_bones]
+    s.is_bound = True
+    s.status_faces, s.status_bones = summary.faces, summary.bones
+    s.bind_seconds = summary.seconds
+    s.last_error = ""
+    say(1.0, "bound")
+    return summary
+
+
+def bind(obj, progress=None):
+    """The whole user-facing bind of one mesh: bind, live output on, the rig's Armature
+    modifiers off, first solve. On failure everything it added is removed and it raises."""
+    had_ownership = ownership.has_ownership(obj)
+    from . import bake
+
+    try:
+        summary = bind_object(obj, progress, record_rest=True)
+        bake.remove_bake(obj)  # binding again means live output: a stale bake would hide it
+        output.add_modifier(obj)
+        disable_armature_modifiers(obj)
+        solve([obj])
+        if obj.simplex_deform.last_error:
+            raise BindError(obj.simplex_deform.last_error)
+    except SimplexDeformError:
+        if not had_ownership and obj.simplex_deform.bind_added_ownership:
+            ownership.remove_ownership(obj)
+            obj.simplex_deform.bind_added_ownership = False
+        registry.forget(obj.name_full)
+        raise
+    return summary
+
+
+def unbind(obj):
+    """Remove everything bind added; turn the Armature modifiers it disabled back on."""
+    from . import bake
+
+    s = obj.simplex_deform
+    output.remove_output(obj)
+    for name in filter(None, s.disabled_modifiers.split("\t")):
+        mod = obj.modifiers.get(name)
+        if mod is not None:
+            mod.show_viewport = True
+            mod.show_render = True
+    s.disabled_modifiers = ""
+    bake.remove_bake(obj)
+    if s.bind_added_ownership:
+        ownership.remove_ownership(obj)
+        s.bind_added_ownership = False
+    s.is_bound = False
+    s.status_faces = s.status_bones = 0
+    s.bind_seconds = s.frame_ms = 0.0
+    s.last_error = ""
+    registry.forget(obj.name_full)
+
+
+def disable_armature_modifiers(obj):
+    """Turn off Armature modifiers using the bound armature; remember them for unbind."""
+    s = obj.simplex_deform
+    names = []
+    for mod in obj.modifiers:
+        if mod.type == "ARMATURE" and mod.object is not None and mod.object == s.armature and \
+                (mod.show_viewport or mod.show_render):
+            mod.show_viewport = False
+            mod.show_render = False
+            names.append(mod.name)
+    previous = [n for n in s.disabled_modifiers.split("\t") if n]
+    s.disabled_modifiers = "\t".join(previous + [n for n in names if n not in previous])
+
+
+def solve(objects, depsgraph=None):
+    """Deform bound meshes for the current pose and write their output: per armature one pose
+    read, then per mesh one core call and one write. Failures go to each object's last_error
+    (and show the rest mesh); returns the objects written."""
+    written = []
+    poses = {}  # (armature, bone names) -> (world, pose matrices) or the error
+    for obj in objects:
+        if obj.mode == "EDIT":
+            continue  # the output is not shown in Edit Mode; solve after it
+        try:
+            b = registry.get(obj)
+            if b is None:
+                bind_object(obj)
+                b = registry.get(obj)
+            pose = None
+            if b.armature is not None:
+                key = (b.armature, tuple(b.bone_names))
+                if key not in poses:
+                    try:
+                        poses[key] = inputs.read_pose(b.armature, b.bone_names, depsgraph)
+                    except SimplexDeformError as error:
+                        poses[key] = error
+                pose = poses[key]
+                if isinstance(pose, SimplexDeformError):
+                    raise pose
+            t0 = time.perf_counter()
+            frame = inputs.read_frame(obj, b, pose, depsgraph)
+            digest = b"".join(frame.digest_parts())
+            if digest == b.last_inputs and output.has_positions(obj.data):
+                continue
+            output.write_positions(obj.data, b.core.deform(frame))
+            b.last_inputs = digest
+            written.append(obj)
+            obj.simplex_deform.frame_ms = 1e3 * (time.perf_counter() - t0)
+            if obj.simplex_deform.last_error:
+                obj.simplex_deform.last_error = ""
+        except SimplexDeformError as error:
+            report_failure(obj, error)
+    return written
+
+
+def report_failure(obj, error):
+    message = str(error)
+    if obj.simplex_deform.last_error != message:
+        obj.simplex_deform.last_error = message
+        print(f"Simplex Deform: {obj.name}: {message}")
+    registry.forget(obj.name_full)
+    if obj.mode != "EDIT":
+        output.clear_positions(obj.data)
+
+
+def segment(obj, progress=None):
+    """Compute and store which bone owns each face (faces assigned by hand are kept)."""
+    check_bindable(obj)
+    s = obj.simplex_deform
+    if s.armature is None:
+        raise BindError("set an armature first")
+    report = ownership.assign(obj, s.armature, s.ownership, s.delta, progress)
+    s.bind_added_ownership = False  # the user asked for it: unbind keeps it
+    registry.refresh(obj, ("mesh",))
+    return report
+
+
+# ---- which meshes an armature drives --------------------------------------------------------
+
+def custom_shapes(armature):
+    """Objects used as bone display shapes (the glTF importer adds some): never bound."""
+    return {pb.custom_shape.name_full for pb in armature.pose.bones if pb.custom_shape}
+
+
+def rig_meshes(armature, scene):
+    """(meshes the armature deforms through an Armature modifier, [(mesh, why left out)]) for
+    the meshes of the scene related to the armature."""
+    shapes = custom_shapes(armature)
+    bound, left = [], []
+    for obj in scene.objects:
+        if obj.type != "MESH":
+            continue
+        deformed = any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
+        if obj.name_full in shapes:
+            left.append((obj, "a bone display shape"))
+        elif deformed and len(obj.data.polygons) == 0:
+            left.append((obj, "no faces"))
+        elif deformed:
+            bound.append(obj)
+        elif obj.parent == armature and obj.parent_type == "BONE":
+            left.append((obj, f"parented to bone '{obj.parent_bone}': it already moves "
+                              "rigidly with it"))
+        elif obj.parent == armature:
+            left.append((obj, "parented to the armature without an Armature modifier: it "
+                              "already moves with it"))
+    return bound, left
+
+
+def bind_meshes(meshes, armature, settings, say=print, progress=None):
+    """Bind each mesh with the given settings (names of Object.simplex_deform properties);
+    returns the summaries. Raises on the first failure, with the mesh's name."""
+    summaries = []
+    for obj in meshes:
+        s = obj.simplex_deform
+        s.armature = armature
+        for key, value in settings.items():
+            if value is not None:
+                setattr(s, key, value)
+        try:
+            summaries.append(bind(obj, progress))
+        except SimplexDeformError as error:
+            raise BindError(f"'{obj.name}': {error}") from None
+        say(summaries[-1].line())
+    return summaries

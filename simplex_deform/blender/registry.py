@@ -1,0 +1,72 @@
+"""The bindings in memory (DESIGN.md §2), keyed by object name, and the one place that decides a
+binding is stale: `refresh` compares the parts of the fingerprint a change may have touched
+(mesh, rig, settings) with the ones the bind was made from, and drops the binding when one
+differs. A dropped binding is rebuilt lazily by the next solve (after a load, an undo, an edit).
+"""
+
+from dataclasses import dataclass
+
+from . import inputs
+
+PARTS = ("mesh", "rig", "settings")
+
+
+@dataclass
+class Binding:
+    core: object  # core.binding.MeshBinding
+    bone_names: list
+    armature: str | None
+    targets: list  # per external driver: ('REST', None) or ('OBJECT', object name)
+    key_names: list  # carried shape keys
+    fingerprints: dict  # part -> digest, from the bind's own read
+    n_vertices: int
+    n_polygons: int
+    last_inputs: bytes | None = None  # digest of the last solve's FramePose
+
+    @property
+    def deformer(self):
+        return self.core.deformer
+
+
+_BINDINGS = {}
+
+
+def get(obj):
+    return _BINDINGS.get(obj.name_full)
+
+
+def store(obj, binding):
+    _BINDINGS[obj.name_full] = binding
+
+
+def forget(name):
+    _BINDINGS.pop(name, None)
+
+
+def clear():
+    _BINDINGS.clear()
+
+
+def refresh(obj, parts=PARTS):
+    """Drop obj's binding when any of `parts` of what it was bound from changed. Returns True
+    when it was dropped (the next solve binds again)."""
+    b = get(obj)
+    if b is None:
+        return False
+    mesh = obj.data
+    changed = len(mesh.vertices) != b.n_vertices or len(mesh.polygons) != b.n_polygons
+    for part in parts:
+        if changed:
+            break
+        changed = inputs.current_digest(obj, part) != b.fingerprints.get(part)
+    if changed:
+        forget(obj.name_full)
+    return changed
+
+
+def stale_parts(obj):
+    """The parts that differ from the bind's (all of them without a binding)."""
+    b = get(obj)
+    if b is None:
+        return list(PARTS)
+    return [p for p in PARTS if inputs.current_digest(obj, p) != b.fingerprints.get(p)]

@@ -1,0 +1,105 @@
+"""A bound mesh of a scene, and one frame of it as one call (DESIGN.md §2).
+
+The Blender layer reads a frame as plain arrays (a `FramePose`: the armature's pose matrices and
+world matrix, the mesh's world matrix, the pin objects' world matrices, the shape-key values) and
+calls `MeshBinding.deform` once; this composes the space maps (§1.2), segment mode, hooks and the
+carried shape-key offsets, and returns the positions of the mesh's own (unwelded) vertices.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import skeleton as skel
+from .errors import InvalidInputError
+
+BONE_MODES = ("MATRIX", "SEGMENT")
+
+
+@dataclass(frozen=True)
+class FramePose:
+    """Everything a frame reads, for one mesh."""
+
+    mesh_world: np.ndarray  # (4, 4)
+    armature_world: np.ndarray | None = None  # (4, 4)
+    pose_matrices: np.ndarray | None = None  # (B, 4, 4) pose_bone.matrix, armature space
+    target_worlds: tuple = ()  # per external driver: (4, 4) world matrix, None for a REST pin
+    key_weights: np.ndarray | None = None  # (K,) current shape-key values
+
+    def digest_parts(self):
+        parts = [self.mesh_world, self.armature_world, self.pose_matrices, self.key_weights,
+                 *self.target_worlds]
+        return [np.asarray(p, dtype=np.float64).tobytes() for p in parts if p is not None]
+
+
+@dataclass(frozen=True)
+class CarriedKeys:
+    """Shape-key offsets from the basis (K, n, 3), each vertex carried by the linear part of one
+    bone (its largest incident face's owner, -1: none), outside the solve."""
+
+    offsets: np.ndarray
+    vertex_bone: np.ndarray  # (n,) per original vertex
+
+    def offsets_for(self, weights, bone_maps):
+        """sum_k w_k offset_k, each vertex's turned and scaled by its bone's linear part."""
+        offset = np.einsum("k,knc->nc", weights, self.offsets)
+        linear = np.concatenate([bone_maps[:, :, :3], np.eye(3)[None]], axis=0)
+        return np.einsum("nij,nj->ni", linear[self.vertex_bone], offset)
+
+
+def vertex_bones(deformer, weld_index, face_owner):
+    """Per original vertex, the owner bone of its largest incident face (-1: none)."""
+    tris = deformer.triangles
+    u = deformer.rest[tris]
+    area = np.linalg.norm(np.cross(u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]), axis=1)
+    bone = np.full(len(deformer.rest), -1, dtype=np.int64)
+    order = np.argsort(area)  # later (larger) writes win
+    bone[tris[order].ravel()] = np.repeat(face_owner[deformer.triangle_face[order]], 3)
+    return bone[weld_index]
+
+
+@dataclass
+class MeshBinding:
+    """A bound mesh: the core deformer and what turns a FramePose into its inputs."""
+
+    deformer: object  # deformer.SimplexDeformer
+    weld_index: np.ndarray  # (n,) original vertex -> welded vertex
+    rest_matrices: np.ndarray | None  # (B, 4, 4) bone.matrix_local at bind, armature space
+    bone_mode: str = "MATRIX"
+    target_rests: tuple = ()  # per external driver: (4, 4) world matrix at bind, None = REST
+    keys: CarriedKeys | None = None
+
+    def __post_init__(self):
+        if self.bone_mode not in BONE_MODES:
+            raise InvalidInputError(f"bone_mode must be one of {BONE_MODES}")
+
+    def bone_transforms(self, pose):
+        """(B, 3, 4) bone maps in the mesh's local space (DESIGN.md §1.2), or None."""
+        if self.rest_matrices is None:
+            return None
+        to_mesh = skel.space_map(pose.mesh_world, pose.armature_world)
+        maps = skel.blender_transforms(pose.pose_matrices, self.rest_matrices, to_mesh)
+        if self.bone_mode == "SEGMENT":
+            sk = self.deformer.skeleton
+            heads = skel.apply_transforms(maps, sk.heads)
+            tails = skel.apply_transforms(maps, sk.tails)
+            maps = skel.segment_transforms(sk, heads, tails, stretch=True)
+        return maps
+
+    def external_transforms(self, pose):
+        """(E, 3, 4) pin-target maps in the mesh's local space, or None."""
+        if not self.target_rests:
+            return None
+        maps = [np.eye(3, 4) if rest is None else
+                skel.object_motion(pose.mesh_world, rest, world)
+                for rest, world in zip(self.target_rests, pose.target_worlds, strict=True)]
+        return np.stack(maps)
+
+    def deform(self, pose):
+        """Positions (n, 3) of the mesh's vertices, local space, for one frame."""
+        bones = self.bone_transforms(pose)
+        x = self.deformer.deform(bones, self.external_transforms(pose))[self.weld_index]
+        weights = pose.key_weights
+        if self.keys is not None and weights is not None and weights.any() and bones is not None:
+            x = x + self.keys.offsets_for(weights, bones)
+        return x
