@@ -247,6 +247,15 @@ def segment(obj, progress=None):
 
 # ---- which meshes an armature drives --------------------------------------------------------
 
+def deforming_armature(obj):
+    """The armature of obj's first Armature modifier, else its armature parent, else None."""
+    for mod in obj.modifiers:
+        if mod.type == "ARMATURE" and mod.object is not None:
+            return mod.object
+    parent = obj.parent
+    return parent if parent is not None and parent.type == "ARMATURE" else None
+
+
 def custom_shapes(armature):
     """Objects used as bone display shapes (the glTF importer adds some): never bound."""
     return {pb.custom_shape.name_full for pb in armature.pose.bones if pb.custom_shape}

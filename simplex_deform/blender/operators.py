@@ -77,7 +77,7 @@ def _rig_of(context):
     if obj is not None and obj.type == "ARMATURE":
         return obj
     if obj is not None and obj.type == "MESH":
-        return obj.simplex_deform.armature
+        return obj.simplex_deform.armature or actions.deforming_armature(obj)
     return None
 
 

@@ -1,0 +1,161 @@
+"""Real characters (DESIGN.md §1.5): many meshes on one armature, loose pieces, rigid parts
+parented to bones. Compared on every frame with Blender's own Armature modifier (a copy of each
+skinned mesh made before binding), through the operators and through the command line."""
+
+import importlib
+
+import bpy
+import numpy as np
+import pytest
+
+import characters
+from blender_helpers import DATA, activate, evaluated_positions, rest_positions
+
+
+def _references(meshes, arm):
+    """Copies that keep Blender's Armature modifier, driven by a copy of the armature (same
+    action, same rest): Blender's own result, every frame, and not bound with the rig."""
+    twin = arm.copy()
+    twin.name = arm.name + ".blender"
+    bpy.context.scene.collection.objects.link(twin)
+    refs = {}
+    for obj in meshes:
+        ref = obj.copy()
+        ref.data = obj.data.copy()
+        ref.name = obj.name + ".blender"
+        ref.parent = twin
+        for mod in ref.modifiers:
+            if mod.type == "ARMATURE":
+                mod.object = twin
+        bpy.context.scene.collection.objects.link(ref)
+        refs[obj.name] = ref
+    return refs
+
+
+def _all_owned(obj):
+    mesh = obj.data
+    owner = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.attributes["simplex_bone"].data.foreach_get("value", owner)
+    owned = np.zeros(len(mesh.polygons), dtype=bool)
+    mesh.attributes["simplex_owned"].data.foreach_get("value", owned)
+    return owned.all() and (owner >= 0).all() and (owner < len(obj.simplex_deform.bones)).all()
+
+
+def _pieces(obj):
+    """Connected pieces of the mesh after welding: (n,) label per original vertex."""
+    from simplex_deform.core import mesh as meshlib
+
+    rest = rest_positions(obj)
+    size = np.linalg.norm(np.ptp(rest, axis=0))
+    _, index = meshlib.weld(rest, 1e-6 * size)
+    corners = np.array([lv.vertex_index for lv in obj.data.loops])
+    totals = np.array([p.loop_total for p in obj.data.polygons])
+    tris, _ = meshlib.triangulate_polygons(corners, np.cumsum(totals) - totals, totals)
+    _, labels = meshlib.connected_components(int(index.max()) + 1, index[tris])
+    return labels[index]
+
+
+def _check_frames(scene, arm, meshes, refs, frames, rigid_vertices, parented=()):
+    """On every frame: every face owned; rigid pieces equal Blender to 1e-6 of the size; every
+    other piece follows Blender's result (its median vertex within 2% of the size: the piece
+    neither drifts nor stays behind; at joints and along twisting bones it differs on purpose).
+    Returns the worst deviations (rigid, other pieces' median)."""
+    worst = [0.0, 0.0]
+    parented_rest = {o.name: o.matrix_parent_inverse.copy() for o in parented}
+    pieces = {o.name: _pieces(o) for o in meshes}
+    for frame in frames:
+        scene.frame_set(int(frame))
+        for obj in meshes:
+            assert obj.simplex_deform.last_error == ""
+            assert _all_owned(obj)
+            ours, blender = evaluated_positions(obj), evaluated_positions(refs[obj.name])
+            rest = rest_positions(obj)
+            size = np.linalg.norm(np.ptp(rest, axis=0))
+            deviation = np.linalg.norm(ours - blender, axis=1) / size
+            rigid = rigid_vertices.get(obj.name, np.zeros(0, int))
+            if len(rigid):
+                worst[0] = max(worst[0], deviation[rigid].max())
+            other = np.ones(len(rest), bool)
+            other[rigid] = False
+            for p in np.unique(pieces[obj.name][other]):
+                worst[1] = max(worst[1], np.median(deviation[pieces[obj.name] == p]))
+        for obj in parented:  # left alone: no modifier of ours, not bound, same parenting
+            assert not obj.simplex_deform.is_bound and not any(
+                m.type == "NODES" for m in obj.modifiers)
+            assert obj.matrix_parent_inverse == parented_rest[obj.name]
+    assert worst[0] < 1e-6, f"a rigid piece is off Blender's result by {worst[0]:.2e}"
+    assert worst[1] < 0.02, f"a piece is off Blender's result by {worst[1]:.4f} of the size"
+    return worst
+
+
+def _registry(extension):
+    return importlib.import_module(extension.__name__ + ".simplex_deform.blender.registry")
+
+
+def test_procedural_character_through_the_operators(empty_scene, extension):
+    parts = characters.build()
+    arm = parts["armature"]
+    refs = _references(parts["skinned"], arm)
+    activate(arm)
+    assert bpy.ops.simplex_deform.bind_rig() == {"FINISHED"}
+    skin, torso = parts["skinned"]
+    assert skin.simplex_deform.is_bound and torso.simplex_deform.is_bound
+    assert not any(o.simplex_deform.is_bound for o in parts["bone_parented"])
+    assert not any(r.simplex_deform.is_bound for r in refs.values())
+    report = _registry(extension).get(skin).deformer.report
+    # The skin, the elbow ball and nine finger segments; all but the skin are rigid.
+    assert report.pieces == 1 + len(parts["pieces"])
+    assert report.rigid_pieces == len(parts["pieces"])
+    rigid = np.concatenate([np.arange(a, b) for _, a, b in parts["pieces"]])
+    worst = _check_frames(bpy.context.scene, arm, parts["skinned"], refs, range(1, 21),
+                          {skin.name: rigid}, parented=parts["bone_parented"])
+    print(f"procedural character: rigid {worst[0]:.1e}, pieces' median {worst[1]:.4f}")
+
+
+def test_procedural_character_through_the_command_line(empty_scene, extension, tmp_path, capsys):
+    parts = characters.build()
+    _references(parts["skinned"], parts["armature"])
+    source = str(tmp_path / "character.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=source)
+    cli = importlib.import_module(extension.__name__ + ".simplex_deform.cli")
+    out = str(tmp_path / "bound.blend")
+    assert cli.main(["bind", source, "--armature", "CharRig", "--out", out]) == 0
+    printed = capsys.readouterr().out
+    assert "bound 'ArmSkin'" in printed and "bound 'Torso'" in printed
+    for name in ("EyeL", "EyeR", "Prop"):
+        assert f"left '{name}' alone: parented to bone" in printed
+    bpy.ops.wm.open_mainfile(filepath=out)
+    arm = bpy.data.objects["CharRig"]
+    meshes = [bpy.data.objects["ArmSkin"], bpy.data.objects["Torso"]]
+    refs = {o.name: bpy.data.objects[o.name + ".blender"] for o in meshes}
+    rigid = np.concatenate([np.arange(a, b) for _, a, b in parts["pieces"]])
+    _check_frames(bpy.context.scene, arm, meshes, refs, range(1, 21, 3),
+                  {"ArmSkin": rigid},
+                  parented=[bpy.data.objects[n] for n in ("EyeL", "EyeR", "Prop")])
+
+
+def _robot(path=DATA / "RobotExpressive.glb"):
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    return next(o for o in bpy.data.objects if o.type == "ARMATURE")
+
+
+@pytest.mark.parametrize("action", ["Dance", "Walking", "Wave"])
+def test_robot_expressive_binds_its_hands_and_leaves_its_rigid_parts(empty_scene, extension,
+                                                                    action):
+    arm = _robot()
+    actions = importlib.import_module(extension.__name__ + ".simplex_deform.blender.actions")
+    meshes, left = actions.rig_meshes(arm, bpy.context.scene)
+    assert sorted(o.name for o in meshes) == ["Hand.L", "Hand.R"]
+    reasons = dict((o.name, why) for o, why in left)
+    assert len([w for w in reasons.values() if w.startswith("parented to bone")]) == 12
+    assert reasons["Icosphere"] == "a bone display shape"
+    refs = _references(meshes, arm)
+    activate(meshes[0])
+    assert bpy.ops.simplex_deform.bind_rig() == {"FINISHED"}
+    for rig in (arm, bpy.data.objects[arm.name + ".blender"]):
+        rig.animation_data.action = bpy.data.actions[action]
+    start, end = bpy.data.actions[action].frame_range
+    parented = [o for o in bpy.data.objects if o.name in reasons and o.parent_type == "BONE"]
+    worst = _check_frames(bpy.context.scene, arm, meshes, refs,
+                          np.linspace(start, end, 8).astype(int), {}, parented=parented)
+    print(f"RobotExpressive {action}: pieces' median {worst[1]:.4f}")
