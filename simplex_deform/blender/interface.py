@@ -19,8 +19,11 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.prop(s, "armature")
-        col = layout.column(heading="Segmentation")
-        col.prop(s, "delta")
+        col = layout.column(heading="Ownership")
+        col.prop(s, "ownership")
+        sub = col.column()
+        sub.active = s.ownership != "WEIGHTS"
+        sub.prop(s, "delta")
         row = col.row(align=True)
         row.operator("simplex_deform.segment")
         row.operator("simplex_deform.show_segments", text="Show / Hide")
@@ -54,6 +57,7 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         row.scale_y = 1.3
         row.operator("simplex_deform.bind", text="Re-bind" if s.is_bound else "Bind")
         row.operator("simplex_deform.unbind")
+        layout.operator("simplex_deform.bind_rig", icon="ARMATURE_DATA")
         row = layout.row()
         row.enabled = s.is_bound
         row.operator("simplex_deform.bake", icon="FILE_CACHE")
