@@ -175,6 +175,7 @@ def run_bench(args):
             if not os.path.exists(rig):
                 raise CommandError(f"no CesiumMan.glb in {data}")
             blender_bench.main(rig)
+            blender_bench.main_characters(data)
     return 0
 
 

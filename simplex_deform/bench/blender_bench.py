@@ -87,3 +87,66 @@ def main(path, levels=LEVELS, settings=tuple(SETTINGS), say=print):
                 f"| {row['solve_ms']:.2f} | {row['bind_s']:.2f} | {row['path']} "
                 f"| {row['drivers']} |")
     return rows
+
+
+def _robot(data_dir):
+    import os
+
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=os.path.join(data_dir, "RobotExpressive.glb"))
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    arm.animation_data.action = bpy.data.actions["Dance"]
+    return arm
+
+
+def _procedural(_data_dir):
+    import bpy
+
+    from . import characters
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return characters.build()["armature"]
+
+
+CHARACTERS = {"RobotExpressive (Dance)": _robot, "procedural character": _procedural}
+
+
+def measure_character(name, data_dir, setting="defaults"):
+    """A whole character file: frame_set with Blender's Armature modifiers, then with every mesh
+    the rig deforms bound (the rest of the file as it is)."""
+    import bpy
+
+    from ..blender import actions
+    from ..blender.commands import animation_range
+
+    arm = CHARACTERS[name](data_dir)
+    scene = bpy.context.scene
+    start, end = animation_range(arm, scene)
+    frames = [int(f) for f in np.linspace(start, end, FRAMES)]
+    armature_s = time_frames(scene, frames)
+    meshes, left = actions.rig_meshes(arm, scene)
+    t0 = time.perf_counter()
+    actions.bind_meshes(meshes, arm, SETTINGS[setting], say=lambda line: None)
+    bind_s = time.perf_counter() - t0
+    simplex_s = time_frames(scene, frames)
+    return {"mesh": name, "setting": setting, "meshes": len(meshes), "left_out": len(left),
+            "vertices": sum(len(o.data.vertices) for o in meshes),
+            "armature_ms": 1e3 * armature_s, "simplex_ms": 1e3 * simplex_s,
+            "ratio": simplex_s / armature_s, "bind_s": bind_s}
+
+
+def main_characters(data_dir, settings=tuple(SETTINGS), say=print):
+    say("| character | settings | meshes bound (left alone) | vertices bound | Blender ms/frame "
+        "| Simplex Deform ms/frame | ratio | bind s |")
+    say("|---|---|---|---|---|---|---|---|")
+    rows = []
+    for name in CHARACTERS:
+        for setting in settings:
+            row = measure_character(name, data_dir, setting)
+            rows.append(row)
+            say(f"| {name} | {setting} | {row['meshes']} ({row['left_out']}) "
+                f"| {row['vertices']} | {row['armature_ms']:.2f} | {row['simplex_ms']:.2f} "
+                f"| {row['ratio']:.1f} | {row['bind_s']:.2f} |")
+    return rows

@@ -8,7 +8,8 @@ import bpy
 import numpy as np
 import pytest
 
-import characters
+from simplex_deform.bench import characters
+
 from blender_helpers import DATA, activate, evaluated_positions, rest_positions
 
 

@@ -1,14 +1,13 @@
 """A procedural character as people import them (issue: Real characters): one skin over an arm
 plus a second skinned mesh (a torso), loose joint balls and finger segments (separate pieces,
 each weighted to its bone), eyes parented to the head bone, a prop parented to a hand bone, and
-a vertex group that exists but is empty. Animated over 20 frames."""
+a vertex group that exists but is empty. Animated over 20 frames. Used by the tests and by
+`bench --blender`; needs the bpy module."""
 
 import bmesh
 import bpy
 import numpy as np
 from mathutils import Euler, Vector
-
-from blender_helpers import activate
 
 # name, head, tail, parent (armature space; the arm along +X, the torso along +Z)
 BONES = [
@@ -40,7 +39,7 @@ def _armature():
     data = bpy.data.armatures.new("CharRig")
     arm = bpy.data.objects.new("CharRig", data)
     bpy.context.scene.collection.objects.link(arm)
-    activate(arm)
+    bpy.context.view_layer.objects.active = arm
     bpy.ops.object.mode_set(mode="EDIT")
     for name, head, tail, parent in BONES + _finger_bones():
         b = data.edit_bones.new(name)
