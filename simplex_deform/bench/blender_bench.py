@@ -110,7 +110,17 @@ def _procedural(_data_dir):
     return characters.build()["armature"]
 
 
-CHARACTERS = {"RobotExpressive (Dance)": _robot, "procedural character": _procedural}
+def _parts_robot(_data_dir):
+    import bpy
+
+    from . import characters
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    return characters.build_parts_robot()
+
+
+CHARACTERS = {"RobotExpressive (Dance)": _robot, "procedural character": _procedural,
+              "59-part robot": _parts_robot}
 
 
 def measure_character(name, data_dir, setting="defaults"):

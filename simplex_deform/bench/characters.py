@@ -201,3 +201,46 @@ def _animate(arm):
         arm.pose.bones["hips"].location = (0.0, 0.1 * frame / 20, 0.0)  # root motion
         arm.pose.bones["hips"].keyframe_insert("location", frame=frame)
     bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 20
+
+
+def build_parts_robot(parts=59, bones=18):
+    """An articulated robot of `parts` separate meshes, each skinned (Armature modifier) with all
+    its weight on one of `bones` bones of a branching rig, animated over 20 frames: the
+    many-mesh file where per-mesh overhead is what costs. Returns the armature."""
+    data = bpy.data.armatures.new("PartsRig")
+    arm = bpy.data.objects.new("PartsRig", data)
+    bpy.context.scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    rng = np.random.default_rng(3)
+    names = []
+    for b in range(bones):
+        bone = data.edit_bones.new(f"b{b}")
+        parent = data.edit_bones[names[(b - 1) // 2]] if b else None
+        head = Vector(parent.tail) if parent else Vector((0, 0, 0))
+        bone.head, bone.tail = head, head + Vector(rng.normal(size=3) * 0.2 + (0, 0, 0.4))
+        if parent:
+            bone.parent, bone.use_connect = parent, True
+        names.append(bone.name)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for p in range(parts):
+        name = names[p % bones]
+        bone = arm.data.bones[name]
+        bm = bmesh.new()
+        bmesh.ops.create_cube(bm, size=0.12)
+        bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=2, use_grid_fill=True)
+        centre = bone.head_local + (bone.tail_local - bone.head_local) * ((p // bones + 1) / 4)
+        bmesh.ops.translate(bm, vec=centre, verts=bm.verts)
+        obj = _object(f"part{p:02d}", bm)
+        group = obj.vertex_groups.new(name=name)
+        group.add(list(range(len(obj.data.vertices))), 1.0, "REPLACE")
+        obj.modifiers.new("Armature", "ARMATURE").object = arm
+        obj.parent = arm
+    arm.animation_data_create()
+    for frame in (1, 10, 20):
+        for pb in arm.pose.bones:
+            pb.rotation_mode = "XYZ"
+            pb.rotation_euler = Euler(rng.normal(size=3) * 0.4 * (frame > 1))
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 20
+    return arm

@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core import deformer as core_deformer
-from ..core.binding import CarriedKeys, MeshBinding, vertex_bones
+from ..core import ownership as core_ownership
+from ..core.binding import CarriedKeys, MeshBinding, deform_all, vertex_bones
 from ..core.errors import BindError, SimplexDeformError
 from ..core.mesh import is_planar_xy
-from . import inputs, output, ownership, registry
+from . import inputs, mesh_io, output, ownership, registry
 
 
 def check_bindable(obj):
@@ -39,12 +40,16 @@ class BindSummary:
     rigid_pieces: int = 0
     ownership: str = ""  # how faces got their owner, when bind assigned it
     unused_bones: list = field(default_factory=list)  # names
+    rig_exact: bool = False  # Blender's Armature modifier gives exactly this result
 
     def line(self):
         text = (f"bound '{self.name}': {self.faces} faces, {self.bones} bones, "
                 f"{self.pieces} pieces ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
         if self.ownership:
             text += f"; owners: {self.ownership}"
+        if self.rig_exact:
+            text += ("; every piece moves with one bone and weighs on it alone: Blender's "
+                     "Armature modifier gives exactly this, so it stays on")
         if self.unused_bones:
             shown = ", ".join(self.unused_bones[:8])
             more = f" and {len(self.unused_bones) - 8} more" if len(self.unused_bones) > 8 else ""
@@ -128,14 +133,21 @@ def bind(obj, progress=None):
     had_ownership = ownership.has_ownership(obj)
     from . import bake
 
+    s = obj.simplex_deform
     try:
         summary = bind_object(obj, progress, record_rest=True)
         bake.remove_bake(obj)  # binding again means live output: a stale bake would hide it
-        output.add_modifier(obj)
-        disable_armature_modifiers(obj)
-        solve([obj])
-        if obj.simplex_deform.last_error:
-            raise BindError(obj.simplex_deform.last_error)
+        s.rig_exact = rig_gives_it(obj, registry.get(obj))
+        summary.rig_exact = s.rig_exact
+        if s.rig_exact:  # Blender's own modifier is our result: it stays on, nothing to solve
+            output.remove_output(obj)
+            enable_armature_modifiers(obj)
+        else:
+            output.add_modifier(obj)
+            disable_armature_modifiers(obj)
+            solve([obj])
+        if s.last_error:
+            raise BindError(s.last_error)
     except SimplexDeformError:
         if not had_ownership and obj.simplex_deform.bind_added_ownership:
             ownership.remove_ownership(obj)
@@ -145,18 +157,42 @@ def bind(obj, progress=None):
     return summary
 
 
-def unbind(obj):
-    """Remove everything bind added; turn the Armature modifiers it disabled back on."""
-    from . import bake
+def rig_gives_it(obj, binding):
+    """True when Blender's Armature modifier gives exactly the bound result (DESIGN.md §1.5):
+    every piece is owned by one bone and each vertex weighs on that bone alone, through one
+    Armature modifier of the bound armature, first in the stack, using vertex groups only."""
+    if binding is None or not binding.core.rigid or binding.armature is None:
+        return False
+    arm = obj.simplex_deform.armature
+    mods = [m for m in obj.modifiers if m.type == "ARMATURE" and m.object == arm]
+    if len(mods) != 1 or obj.modifiers[0] != mods[0]:
+        return False
+    m = mods[0]
+    if not m.use_vertex_groups or m.use_bone_envelopes or m.vertex_group or m.use_multi_modifier:
+        return False
+    weights = mesh_io.vertex_group_weights(obj, binding.bone_names)
+    return core_ownership.single_bone_weights(weights, binding.core.vertex_bone)
 
+
+def enable_armature_modifiers(obj):
+    """Turn the Armature modifiers bind turned off back on."""
     s = obj.simplex_deform
-    output.remove_output(obj)
     for name in filter(None, s.disabled_modifiers.split("\t")):
         mod = obj.modifiers.get(name)
         if mod is not None:
             mod.show_viewport = True
             mod.show_render = True
     s.disabled_modifiers = ""
+
+
+def unbind(obj):
+    """Remove everything bind added; turn the Armature modifiers it disabled back on."""
+    from . import bake
+
+    s = obj.simplex_deform
+    output.remove_output(obj)
+    enable_armature_modifiers(obj)
+    s.rig_exact = False
     bake.remove_bake(obj)
     if s.bind_added_ownership:
         ownership.remove_ownership(obj)
@@ -184,10 +220,9 @@ def disable_armature_modifiers(obj):
 
 def solve(objects, depsgraph=None):
     """Deform bound meshes for the current pose and write their output: per armature one pose
-    read, then per mesh one core call and one write. Failures go to each object's last_error
-    (and show the rest mesh); returns the objects written."""
-    written = []
-    poses = {}  # (armature, bone names) -> (world, pose matrices) or the error
+    read and one core call (core.binding.deform_all), one write per mesh. Failures go to each
+    object's last_error (and show the rest mesh); returns the objects written."""
+    groups = {}  # (armature, bone names) -> [(obj, binding)]
     for obj in objects:
         if obj.mode == "EDIT":
             continue  # the output is not shown in Edit Mode; solve after it
@@ -196,30 +231,50 @@ def solve(objects, depsgraph=None):
             if b is None:
                 bind_object(obj)
                 b = registry.get(obj)
-            pose = None
-            if b.armature is not None:
-                key = (b.armature, tuple(b.bone_names))
-                if key not in poses:
-                    try:
-                        poses[key] = inputs.read_pose(b.armature, b.bone_names, depsgraph)
-                    except SimplexDeformError as error:
-                        poses[key] = error
-                pose = poses[key]
-                if isinstance(pose, SimplexDeformError):
-                    raise pose
-            t0 = time.perf_counter()
-            frame = inputs.read_frame(obj, b, pose, depsgraph)
+        except SimplexDeformError as error:
+            report_failure(obj, error)
+            continue
+        groups.setdefault((b.armature, tuple(b.bone_names)), []).append((obj, b))
+    written = []
+    for (armature, names), members in groups.items():
+        t0 = time.perf_counter()
+        pose = None
+        try:
+            if armature is not None:
+                pose = inputs.read_pose(armature, list(names), depsgraph)
+        except SimplexDeformError as error:
+            for obj, _ in members:
+                report_failure(obj, error)
+            continue
+        todo, frames, digests = [], [], []
+        for obj, b in members:
+            try:
+                frame = inputs.read_frame(obj, b, pose, depsgraph)
+            except SimplexDeformError as error:
+                report_failure(obj, error)
+                continue
             digest = b"".join(frame.digest_parts())
             if digest == b.last_inputs and output.has_positions(obj.data):
                 continue
-            output.write_positions(obj.data, b.core.deform(frame))
+            todo.append((obj, b))
+            frames.append(frame)
+            digests.append(digest)
+        try:
+            positions = deform_all([b.core for _, b in todo], frames)
+        except SimplexDeformError as error:
+            for obj, _ in todo:
+                report_failure(obj, error)
+            continue
+        for (obj, b), x, digest in zip(todo, positions, digests, strict=True):
+            output.write_positions(obj.data, x)
             b.last_inputs = digest
             written.append(obj)
-            obj.simplex_deform.frame_ms = 1e3 * (time.perf_counter() - t0)
             if obj.simplex_deform.last_error:
                 obj.simplex_deform.last_error = ""
-        except SimplexDeformError as error:
-            report_failure(obj, error)
+        if todo:
+            ms = 1e3 * (time.perf_counter() - t0) / len(todo)
+            for obj, _ in todo:
+                obj.simplex_deform.frame_ms = ms
     return written
 
 

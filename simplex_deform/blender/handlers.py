@@ -14,7 +14,7 @@ _render_lock = {}  # scene name -> use_lock_interface before the render started
 def bound_objects(scene):
     """Bound meshes the live solve drives (a baked one plays its point cache instead)."""
     return [o for o in scene.objects if o.type == "MESH" and o.simplex_deform.is_bound
-            and not o.simplex_deform.baked]
+            and not o.simplex_deform.baked and not o.simplex_deform.rig_exact]
 
 
 def solve(objects, depsgraph=None):

@@ -162,6 +162,9 @@ class SIMPLEX_PG_settings(PropertyGroup):
     # Armature modifiers bind turned off, "\t"-joined.
     disabled_modifiers: StringProperty(default="")
     baked: BoolProperty(default=False)  # a Mesh Cache modifier plays the baked result
+    # Every piece moves with one bone and weighs on it alone: Blender's Armature modifier gives
+    # exactly the bound result (DESIGN.md §1.5), so it stays on and nothing is solved.
+    rig_exact: BoolProperty(default=False)
     bake_path: StringProperty(name="Point Cache", subtype="FILE_PATH", default="",
                               options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it

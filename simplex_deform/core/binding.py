@@ -72,6 +72,16 @@ class MeshBinding:
     def __post_init__(self):
         if self.bone_mode not in BONE_MODES:
             raise InvalidInputError(f"bone_mode must be one of {BONE_MODES}")
+        # Every vertex in a piece owned by one bone (DESIGN.md §1.5), nothing else acting on
+        # it: the mesh moves by its bones' maps alone, and meshes like it batch (deform_all).
+        bone = self.deformer.rigid_bone
+        self.rigid = (self.rest_matrices is not None and bone is not None and bone.min() >= 0
+                      and not self.target_rests and self.keys is None
+                      and self.bone_mode == "MATRIX")
+        if self.rigid:
+            self.vertex_bone = bone[self.weld_index]
+            self.vertex_rest = self.deformer.rest[self.weld_index]
+            self.rest_inverse = skel.affine_inverse(self.rest_matrices)
 
     def bone_transforms(self, pose):
         """(B, 3, 4) bone maps in the mesh's local space (DESIGN.md §1.2), or None."""
@@ -97,9 +107,39 @@ class MeshBinding:
 
     def deform(self, pose):
         """Positions (n, 3) of the mesh's vertices, local space, for one frame."""
+        if self.rigid:
+            return deform_all([self], [pose])[0]
         bones = self.bone_transforms(pose)
         x = self.deformer.deform(bones, self.external_transforms(pose))[self.weld_index]
         weights = pose.key_weights
         if self.keys is not None and weights is not None and weights.any() and bones is not None:
             x = x + self.keys.offsets_for(weights, bones)
         return x
+
+
+def deform_all(bindings, poses):
+    """Positions of several meshes of one armature for one frame: the rigid ones in one batched
+    product (each vertex by its bone's map, conjugated into its own mesh's space), the others
+    one deform each. Returns a list of (n_i, 3) arrays."""
+    out = [None] * len(bindings)
+    rigid = [i for i, b in enumerate(bindings) if b.rigid]
+    for i, b in enumerate(bindings):
+        if not b.rigid:
+            out[i] = b.deform(poses[i])
+    if not rigid:
+        return out
+    first = poses[rigid[0]]
+    d = np.asarray(first.pose_matrices, dtype=np.float64) @ bindings[rigid[0]].rest_inverse
+    arm_world = np.asarray(first.armature_world, dtype=np.float64)
+    mesh_worlds = np.stack([np.asarray(poses[i].mesh_world, dtype=np.float64) for i in rigid])
+    to_mesh = skel.affine_inverse(mesh_worlds) @ arm_world  # W_mesh^-1 W_arm, DESIGN.md §1.2
+    maps = to_mesh[:, None] @ d[None] @ skel.affine_inverse(to_mesh)[:, None]  # (M, B, 4, 4)
+    sizes = [len(bindings[i].vertex_bone) for i in rigid]
+    mesh_of = np.repeat(np.arange(len(rigid)), sizes)
+    bone_of = np.concatenate([bindings[i].vertex_bone for i in rigid])
+    rest = np.concatenate([bindings[i].vertex_rest for i in rigid])
+    m = maps[mesh_of, bone_of]
+    x = np.einsum("kij,kj->ki", m[:, :3, :3], rest) + m[:, :3, 3]
+    for i, part in zip(rigid, np.split(x, np.cumsum(sizes)[:-1]), strict=True):
+        out[i] = part
+    return out

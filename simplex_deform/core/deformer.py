@@ -87,6 +87,7 @@ class RestMesh:
     owner: np.ndarray  # (m,) owner bone of each triangle (-1: none)
     piece: np.ndarray  # (n,) connected piece of each vertex
     dim: int
+    rigid_bone: np.ndarray | None = None  # (n,) bone of the vertex's rigid piece, -1: none
 
     @property
     def triangle_piece(self):
@@ -272,6 +273,7 @@ def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, repor
     rigid = (lo == hi) & (lo >= 0) & ~pinned
     for v in np.nonzero(rigid[mesh.piece])[0]:
         constrained[int(v)] = PIN_FOLLOWS_BONE
+    mesh.rigid_bone = np.where(rigid[mesh.piece], lo[mesh.piece], -1)
     with_faces = np.unique(tri_piece)
     report.pieces = len(with_faces)
     report.rigid_pieces = int(rigid.sum())
@@ -361,6 +363,7 @@ class SimplexDeformer:
         self.triangle_face = mesh.triangle_face
         self.split = split
         self.report = report
+        self.rigid_bone = mesh.rigid_bone  # a piece owned by one bone moves exactly with it
         self.phi = None
         self.phi_dtype = np.dtype(np.float64)
         self._stride = self.dim + 1

@@ -73,3 +73,14 @@ def complete(owner, adjacency, piece_of_face, centroids, areas, skeleton, active
         centre /= np.bincount(lookup, weights=weight, minlength=len(pieces))[:, None]
         owner[np.nonzero(left)[0]] = nearest_bones(centre, skeleton, active)[lookup]
     return owner, spread, whole
+
+
+def single_bone_weights(weights, vertex_bone):
+    """True when every vertex weighs on exactly one bone, its piece's owner `vertex_bone`: then
+    linear blend skinning moves it by that bone's map alone, as the rigid piece does."""
+    weights = np.asarray(weights)
+    if len(weights) != len(vertex_bone) or not len(weights):
+        return False
+    nonzero = weights > 0
+    return bool((nonzero.sum(axis=1) == 1).all()
+                and (np.argmax(weights, axis=1) == vertex_bone).all())

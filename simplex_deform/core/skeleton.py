@@ -136,6 +136,29 @@ def apply_transform(transform, points):
     return np.asarray(points, dtype=np.float64) @ m[:, :3].T + m[:, 3]
 
 
+def affine_inverse(matrices):
+    """Inverses of (..., 4, 4) affine maps in closed form (adjugate of the linear part): far
+    cheaper than LAPACK for many small matrices. Raises InvalidInputError for a singular map
+    (an object scaled to zero on an axis)."""
+    m = np.asarray(matrices, dtype=np.float64)
+    a = m[..., :3, :3]
+    c0 = np.cross(a[..., 1, :], a[..., 2, :])
+    c1 = np.cross(a[..., 2, :], a[..., 0, :])
+    c2 = np.cross(a[..., 0, :], a[..., 1, :])
+    det = (a[..., 0, :] * c0).sum(axis=-1)
+    scale = np.abs(a).max(axis=(-2, -1)) ** 3
+    if not (np.abs(det) > 1e-12 * scale).all():
+        raise InvalidInputError(
+            "a transform is singular (an object or bone scaled to zero on some axis): give it a "
+            "non-zero scale on every axis")
+    inv = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
+    out = np.zeros(m.shape)
+    out[..., :3, :3] = inv
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", inv, m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
 def apply_transforms(transforms, points):
     """Apply each of (k, 3, 4) affine maps to its own point (k, 3)."""
     return np.einsum("kij,kj->ki", transforms[:, :, :3], points) + transforms[:, :, 3]
