@@ -43,12 +43,34 @@ def scores(owner, reference, areas, parents):
     return agree, gross
 
 
-def measure_rig(path):
-    from ..blender import meshdata, raycast, scene_data
-    from ..blender.commands import import_skinned
+def load_mesh(path, mesh=None):
+    """Import a rig; the named skinned mesh (default: the one with the most vertex groups), other
+    meshes removed. Returns (mesh object, armature object)."""
+    import bpy
 
-    obj, arm = import_skinned(path)
+    from ..blender import commands
+
+    if mesh is None:
+        return commands.import_skinned(path)
+    commands.load(path)
+    arm = commands.find_armature()
+    obj = bpy.data.objects[mesh]
+    for other in [o for o in bpy.data.objects if o.type == "MESH" and o is not obj]:
+        bpy.data.objects.remove(other)
+    return obj, arm
+
+
+def measure_rig(path, mesh=None, weights=True):
+    """Segment a rig's mesh and score it against the argmax of its skin weights. `weights=False`
+    removes the vertex groups first (read for the reference only): the no-weights case."""
+    from ..blender import meshdata, raycast, scene_data
+
+    obj, arm = load_mesh(path, mesh)
     m = scene_data.mesh_arrays(obj)
+    names = scene_data.rig_arrays(obj, arm, points=m.vertices).names
+    reference_weights = meshdata.vertex_group_weights(obj, names)
+    if not weights:
+        obj.vertex_groups.clear()
     r = scene_data.rig_arrays(obj, arm, points=m.vertices)
     corners, starts, totals = m.polygons
     tris, tri_face = triangulate_polygons(corners, starts, totals)
@@ -56,19 +78,21 @@ def measure_rig(path):
     owner, report = seg.segment(m.vertices, m.polygons, r.skeleton, active=r.active,
                                 crossings=raycast.crossing_counter(m.vertices, tris))
     seconds = time.perf_counter() - t0
-    weights = meshdata.vertex_group_weights(obj, r.names)
     orig_corners = meshdata.polygons(obj.data)[0]
-    reference = weight_owner(weights, orig_corners, starts, totals)
+    reference = weight_owner(reference_weights, orig_corners, starts, totals)
     _, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
     agree, gross = scores(owner, reference, areas, r.skeleton.parents)
     adjacency = seg.face_adjacency(corners, starts, totals, len(starts))
     islands = seg.count_islands(owner, adjacency, len(r.names))
     stray = int(np.maximum(islands - 1, 0).sum())
-    return {"rig": os.path.basename(path), "faces": len(starts), "bones": len(r.names),
-            "names": r.names,
+    label = os.path.splitext(os.path.basename(path))[0] + (f" {mesh}" if mesh else "")
+    return {"rig": os.path.basename(path), "label": label, "faces": len(starts),
+            "bones": len(r.names), "names": r.names,
             "active": int(r.active.sum()), "agreement": agree, "gross": gross,
             "stray_islands": stray, "seconds": seconds, "report": report,
-            "owner": owner, "reference": reference, "obj": obj.name}
+            "owner": owner, "reference": reference, "obj": obj.name,
+            "skeleton": r.skeleton, "active_mask": r.active, "vertices": m.vertices,
+            "polygons": m.polygons, "areas": areas}
 
 
 def render_owners(row, path):

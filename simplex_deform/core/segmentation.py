@@ -1,5 +1,6 @@
-"""Which bone owns each face (DESIGN.md §1.4): control domains, the crossing penalty, the δ rule,
-the geodesic fallback, and the merging of stray islands.
+"""Which bone owns each face (DESIGN.md §1.4): bones inside the mesh, bounded control domains,
+the crossing penalty, the δ rule, the reach limit, the geodesic fallback, loose pieces owned whole
+(§1.5), and the merging of stray islands.
 
 Counting mesh crossings needs ray casts; core does not cast rays itself: the caller passes
 `crossings(origins, ends) -> counts`, the number of times each straight segment crosses the mesh
@@ -14,10 +15,18 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from .errors import InvalidInputError, OwnershipError
+from .mesh import connected_components as vertex_components
 from .mesh import triangulate_polygons
+from .skeleton import Skeleton
 
 DEFAULT_DELTA_FACTOR = 2.0  # δ = factor × median face-to-skeleton distance (choice, measured)
 CANDIDATES = 4  # bones per face tried in order of distance before the geodesic rule
+FREE_REACH = 1.0  # an open end of a control domain reaches this many bone lengths (choice)
+SAMPLES = 9  # points per bone for the inside test
+# Ray directions of the inside test (parity, majority vote): off the axes, so that no ray runs
+# along the faces of an axis-aligned mesh.
+_DIRECTIONS = np.array([[1, .31, .17], [-1, -.23, .29], [.19, 1, -.27], [-.33, -1, .11],
+                        [.21, -.14, 1], [-.12, .27, -1], [.58, .55, .6]], float)
 SEED_SLACK = 1.05  # geodesic seeds: vertices within this factor of a joint's nearest distance
 CHUNK = 8192  # faces per block of the (faces × bones) distance computation
 
@@ -31,6 +40,11 @@ class SegmentationReport:
     by_clear_line: int = 0  # faces beyond δ given to the nearest bone reached without crossing
     merged_islands: int = 0
     locked: int = 0
+    beyond_reach: int = 0  # faces whose nearest in-domain bone was far beyond a nearer one
+    outside_bones: int = 0  # active bones less than half inside the mesh: they own no faces
+    clipped_bones: int = 0  # bones partly outside: only their inside part counts
+    pieces: int = 0  # connected pieces of the welded mesh
+    whole_pieces: int = 0  # pieces owned as a whole by one bone (DESIGN.md §1.5)
 
 
 def face_centroids_and_areas(vertices, triangles, triangle_face, n_faces):
@@ -51,39 +65,47 @@ def face_centroids_and_areas(vertices, triangles, triangle_face, n_faces):
 
 
 def _block_distances(points, heads, tails, head_free, tail_free, active):
-    """(k, B) distance to each segment, and inf outside its control domain; and the clipped
-    parameter of the nearest point."""
+    """(k, B) distance to each segment, and inf outside its control domain (an open end reaches
+    FREE_REACH bone lengths, DESIGN.md §1.4); the plain distance (inf for inactive bones); and
+    the clipped parameter of the nearest point."""
     axis = tails - heads
     rel = points[:, None, :] - heads[None]
     s = (rel * axis[None]).sum(axis=2) / (axis * axis).sum(axis=1)[None]
     s_clip = np.clip(s, 0.0, 1.0)
     dist = np.linalg.norm(rel - s_clip[..., None] * axis[None], axis=2)
-    inside = ((s >= 0) | head_free[None]) & ((s <= 1) | tail_free[None]) & active[None]
+    low = np.where(head_free, -FREE_REACH, 0.0)[None]
+    high = np.where(tail_free, 1.0 + FREE_REACH, 1.0)[None]
+    inside = (s >= low) & (s <= high) & active[None]
     return np.where(inside, dist, np.inf), np.where(active[None], dist, np.inf), s_clip
 
 
+def _top(dist, s, k):
+    """The k smallest columns of dist per row, sorted: (bones, distances, parameters)."""
+    idx = np.argpartition(dist, k - 1, axis=1)[:, :k] if k < dist.shape[1] else \
+        np.tile(np.arange(k), (len(dist), 1))
+    idx = np.take_along_axis(idx, np.argsort(np.take_along_axis(dist, idx, axis=1), axis=1),
+                             axis=1)
+    return idx, np.take_along_axis(dist, idx, axis=1), np.take_along_axis(s, idx, axis=1)
+
+
 def _nearest_candidates(points, skeleton, head_free, tail_free, active, k):
-    """Per point the k bones of smallest effective distance: (bones, d_eff, s) each (m, k),
-    and the plain distance to the nearest active segment (m,)."""
+    """Per point the k bones of smallest effective distance (bones, d_eff, s) each (m, k), the
+    k nearest bones by plain distance (bones, d, s), and the plain distance to the nearest
+    active segment (m,)."""
     m = len(points)
     k = min(k, skeleton.count)
-    bones = np.zeros((m, k), dtype=np.int64)
-    d_eff = np.zeros((m, k))
-    s_out = np.zeros((m, k))
+    dom = [np.zeros((m, k), dtype=np.int64), np.zeros((m, k)), np.zeros((m, k))]
+    near = [np.zeros((m, k), dtype=np.int64), np.zeros((m, k)), np.zeros((m, k))]
     nearest = np.zeros(m)
     for a in range(0, m, CHUNK):
         b = min(m, a + CHUNK)
         dist, plain, s = _block_distances(points[a:b], skeleton.heads, skeleton.tails,
                                           head_free, tail_free, active)
-        idx = np.argpartition(dist, k - 1, axis=1)[:, :k] if k < dist.shape[1] else \
-            np.tile(np.arange(k), (len(dist), 1))
-        idx = np.take_along_axis(idx, np.argsort(np.take_along_axis(dist, idx, axis=1), axis=1),
-                                 axis=1)
-        bones[a:b] = idx
-        d_eff[a:b] = np.take_along_axis(dist, idx, axis=1)
-        s_out[a:b] = np.take_along_axis(s, idx, axis=1)
+        for out, part in ((dom, _top(dist, s, k)), (near, _top(plain, s, k))):
+            for o, p in zip(out, part, strict=True):
+                o[a:b] = p
         nearest[a:b] = plain.min(axis=1)
-    return bones, d_eff, s_out, nearest
+    return dom, near, nearest
 
 
 def face_adjacency(corners, starts, totals, n_faces):
@@ -149,26 +171,26 @@ def _geodesic_owner(vertices, triangles, triangle_face, faces, centroids, skelet
     c = centroids[faces[reached]][:, None, :]
     h = skeleton.heads[np.maximum(cand, 0)]
     ax = skeleton.tails[np.maximum(cand, 0)] - h
-    t = np.clip(((c - h) * ax).sum(axis=2) / (ax * ax).sum(axis=2), 0.0, 1.0)
+    raw = ((c - h) * ax).sum(axis=2) / (ax * ax).sum(axis=2)
+    t = np.clip(raw, 0.0, 1.0)
     d = np.linalg.norm(c - h - t[..., None] * ax, axis=2)
+    # Ties at a shared joint: the bone whose domain the face is nearest to entering.
+    d += 1e-3 * np.abs(raw - t) * np.linalg.norm(ax, axis=2)
     d[cand < 0] = np.inf
     owner[reached] = cand[np.arange(len(cand)), np.argmin(d, axis=1)]
     return owner
 
 
 def _penalised(points, skeleton, bones, d_eff, s, crossings, delta, todo):
-    """Evaluate the candidate bones in order of distance: the smallest d + n δ (n = surface
-    crossings on the way to the bone), and the nearest candidate reached with no crossing."""
+    """The paper's rule (DESIGN.md §1.4): in-domain candidates nearer than δ in order of
+    distance, the smallest d + n δ (n = surface crossings on the way to the bone)."""
     m = len(points)
     best = np.full(m, np.inf)
     owner = np.full(m, -1, dtype=np.int64)
-    clear = np.full(m, np.inf)
-    clear_owner = np.full(m, -1, dtype=np.int64)
     n_first = 0
     for r in range(bones.shape[1]):
-        # Stop once a face is settled: penalised below δ, or clear of the surface.
-        trial = todo & np.isfinite(d_eff[:, r]) & (d_eff[:, r] < np.minimum(best, clear))
-        trial &= ~(best < delta)
+        # Only a candidate nearer than δ and than the best so far can still win.
+        trial = todo & (d_eff[:, r] < np.minimum(best, delta))
         if not trial.any():
             break
         b = bones[trial, r]
@@ -181,10 +203,171 @@ def _penalised(points, skeleton, bones, d_eff, s, crossings, delta, todo):
         better = pen < best[idx]
         best[idx[better]] = pen[better]
         owner[idx[better]] = b[better]
-        free = (n == 0) & (d_eff[trial, r] < clear[idx])
-        clear[idx[free]] = d_eff[trial, r][free]
-        clear_owner[idx[free]] = b[free]
-    return best, owner, clear, clear_owner, n_first
+    return best, owner, n_first
+
+
+def _in_domain(points, bones, skeleton, head_free, tail_free):
+    """(m, k) whether each point lies in each given bone's control domain."""
+    h = skeleton.heads[bones]
+    axis = skeleton.tails[bones] - h
+    s = ((points[:, None] - h) * axis).sum(axis=2) / (axis * axis).sum(axis=2)
+    low = np.where(head_free[bones], -FREE_REACH, 0.0)
+    high = np.where(tail_free[bones], 1.0 + FREE_REACH, 1.0)
+    return (s >= low) & (s <= high)
+
+
+def _reach(points, skeleton, dom, near, crossings, delta, head_free, tail_free):
+    """Beyond δ (DESIGN.md §1.4, choice): a bone may own a face only within reach, d + n δ no
+    more than δ above the smallest d + n δ over the nearest bones (in a domain or not), so a
+    face never goes to a bone far beyond a nearer one it reaches without crossing the surface.
+    Returns the in-domain bone of smallest d + n δ when no other does better (-1: none), the
+    admissible bones
+    (m, c) (-1 padded), the bone of smallest d + n δ, and whether the nearest in-domain bone
+    was out of reach."""
+    m = len(points)
+    cand = np.concatenate([dom[0], near[0]], axis=1)
+    dom_finite = np.concatenate([np.isfinite(dom[1]), np.ones_like(near[1], bool)], axis=1)
+    order = np.lexsort((~dom_finite, cand), axis=1)  # drop repeated bones, finite ones first
+    cand = np.take_along_axis(cand, order, axis=1)
+    dom_finite = np.take_along_axis(dom_finite, order, axis=1)
+    repeat = np.zeros(cand.shape, bool)
+    repeat[:, 1:] = cand[:, 1:] == cand[:, :-1]
+    h = skeleton.heads[cand]
+    axis = skeleton.tails[cand] - h
+    t = np.clip(((points[:, None] - h) * axis).sum(axis=2) / (axis * axis).sum(axis=2), 0, 1)
+    ends = h + t[..., None] * axis
+    d = np.linalg.norm(points[:, None] - ends, axis=2)
+    d[repeat | ~dom_finite] = np.inf
+    order = np.argsort(d, axis=1)
+    cand, d = np.take_along_axis(cand, order, axis=1), np.take_along_axis(d, order, axis=1)
+    ends = np.take_along_axis(ends, order[..., None], axis=1)
+    inside = _in_domain(points, cand, skeleton, head_free, tail_free) & np.isfinite(d)
+    score = np.full(d.shape, np.inf)
+    reach = np.full(m, np.inf)
+    for r in range(d.shape[1]):
+        trial = np.isfinite(d[:, r]) & (d[:, r] <= reach)
+        if not trial.any():
+            break
+        n = np.asarray(crossings(points[trial], ends[trial, r]), dtype=np.int64)
+        score[trial, r] = d[trial, r] + n * delta
+        reach[trial] = np.minimum(reach[trial], score[trial, r] + delta)
+    ok = score <= reach[:, None]
+    rows = np.arange(m)
+    # An in-domain bone wins only when no bone outside its domain does better (that face lies
+    # beyond a joint: the geodesic rule decides).
+    top = score.min(axis=1)
+    in_score = np.where(ok & inside, score, np.inf)
+    pick = np.argmin(in_score, axis=1)
+    dom_owner = np.where(np.isfinite(in_score[rows, pick]) & (in_score[rows, pick] <= top),
+                         cand[rows, pick], -1)
+    first_in = np.argmax(inside, axis=1)
+    out_of_reach = inside.any(axis=1) & ~ok[rows, first_in]
+    best_owner = cand[rows, np.argmin(score, axis=1)]
+    return dom_owner, np.where(ok, cand, -1), best_owner, out_of_reach
+
+
+def _inside_points(points, crossings, far, directions):
+    """Whether each point lies inside the mesh: odd crossings to a far point, majority vote."""
+    votes = np.zeros(len(points), dtype=np.int64)
+    for u in directions:
+        votes += np.asarray(crossings(points, points + far * u), dtype=np.int64) % 2
+    return 2 * votes > len(directions)
+
+
+def bone_inside(skeleton, crossings, vertices, active):
+    """Which part of each active bone lies inside the mesh (parity of crossings to far points,
+    majority over _DIRECTIONS): (inside (B, SAMPLES) bool at t = j / (SAMPLES - 1), the sample
+    points (B, SAMPLES, 3), lo (B,), hi (B,)): the inside part runs from parameter lo to hi,
+    its ends found by bisection between samples (lo = hi = 0: wholly outside)."""
+    t = np.linspace(0.0, 1.0, SAMPLES)
+    axis = skeleton.tails - skeleton.heads
+    pts = skeleton.heads[:, None] + t[None, :, None] * axis[:, None]
+    inside = np.zeros((skeleton.count, SAMPLES), bool)
+    which = np.nonzero(active)[0]
+    span = np.ptp(np.vstack([vertices, pts[which].reshape(-1, 3)]), axis=0)
+    far = 4.0 * max(float(np.linalg.norm(span)), 1e-12)
+    directions = _DIRECTIONS / np.linalg.norm(_DIRECTIONS, axis=1, keepdims=True)
+    inside[which] = _inside_points(pts[which].reshape(-1, 3), crossings, far,
+                                   directions).reshape(len(which), SAMPLES)
+    any_in = inside.any(axis=1)
+    first = np.argmax(inside, axis=1)
+    last = SAMPLES - 1 - np.argmax(inside[:, ::-1], axis=1)
+    lo, hi = t[first], t[last]
+    step = 1.0 / (SAMPLES - 1)
+    # Bisect the inside part's ends between an outside and an inside sample.
+    ends = [(np.nonzero(any_in & (first > 0))[0], lo, -1.0),
+            (np.nonzero(any_in & (last < SAMPLES - 1))[0], hi, 1.0)]
+    for bones, value, side in ends:
+        if not len(bones):
+            continue
+        a = value[bones].copy()  # inside
+        b = a + side * step  # outside
+        for _ in range(4):
+            mid = 0.5 * (a + b)
+            hit = _inside_points(skeleton.heads[bones] + mid[:, None] * axis[bones], crossings,
+                                 far, directions)
+            a = np.where(hit, mid, a)
+            b = np.where(hit, b, mid)
+        value[bones] = 0.5 * (a + b)
+    lo[~any_in] = hi[~any_in] = 0.0
+    return inside, pts, lo, hi
+
+
+def _clip_to_inside(skeleton, lo, hi):
+    """The part of each bone between parameters lo and hi (whole bones unchanged)."""
+    axis = skeleton.tails - skeleton.heads
+    cut_lo, cut_hi = lo > 0, hi < 1
+    keep = hi > lo
+    heads = np.where((cut_lo & keep)[:, None], skeleton.heads + lo[:, None] * axis,
+                     skeleton.heads)
+    tails = np.where((cut_hi & keep)[:, None], skeleton.heads + hi[:, None] * axis,
+                     skeleton.tails)
+    return Skeleton(heads, tails, skeleton.parents), int(np.count_nonzero(
+        keep & (cut_lo | cut_hi)))
+
+
+def face_pieces(vertices, triangles, triangle_face, n_faces):
+    """Connected piece of every face (vertex-connected parts of the welded mesh) and count."""
+    count, label = vertex_components(len(vertices), triangles)
+    piece = np.zeros(n_faces, dtype=np.int64)
+    piece[triangle_face] = label[triangles[:, 0]]
+    return piece, count
+
+
+def _whole_pieces(piece, n_pieces, inside, points, vertices, triangles, triangle_face,
+                  centroids, areas, skeleton, active):
+    """Owner of each piece owned as a whole (-1: a skin, segmented per face). DESIGN.md §1.5:
+    a piece holds a bone when most of the bone's inside part is nearest to it; a piece holding
+    two or more bones is a skin spanning their joint. Any other piece (a finger segment, a joint
+    ball, an eye) goes whole to the bone it holds, else the bone with most of its inside samples
+    in it, else the bone nearest over the whole piece (area-weighted mean distance)."""
+    vertex_piece = np.zeros(len(vertices), dtype=np.int64)
+    vertex_piece[triangles.ravel()] = piece[np.repeat(triangle_face, 3)]
+    b_idx, j_idx = np.nonzero(inside)
+    in_piece = np.zeros((n_pieces, skeleton.count))
+    if len(b_idx):
+        nearest = cKDTree(vertices).query(points[b_idx, j_idx])[1]
+        np.add.at(in_piece, (vertex_piece[nearest], b_idx), 1.0)
+    total = inside.sum(axis=1)
+    held = in_piece * 2 > np.maximum(total, 1)[None]
+    n_held = held.sum(axis=1)
+    owner = np.full(n_pieces, -1, dtype=np.int64)
+    one = n_held == 1
+    owner[one] = np.argmax(held[one], axis=1)
+    some = (n_held == 0) & (in_piece.max(axis=1) > 0)
+    owner[some] = np.argmax(in_piece[some], axis=1)
+    rest = np.nonzero((n_held == 0) & ~some)[0]
+    if len(rest):
+        faces = np.nonzero(np.isin(piece, rest))[0]
+        mean = np.zeros((n_pieces, skeleton.count))
+        for a in range(0, len(faces), CHUNK):
+            f = faces[a:a + CHUNK]
+            _, plain, _ = _block_distances(centroids[f], skeleton.heads, skeleton.tails,
+                                           np.zeros(skeleton.count, bool),
+                                           np.zeros(skeleton.count, bool), active)
+            np.add.at(mean, piece[f], areas[f, None] * plain)
+        owner[rest] = np.argmin(mean[rest], axis=1)
+    return owner
 
 
 def _owner_components(owner, adjacency):
@@ -199,20 +382,25 @@ def _owner_components(owner, adjacency):
     return n_comp, comp, comp_owner
 
 
-def merge_islands(owner, adjacency, areas, locked, max_rounds=10):
-    """Reassign each bone's faces cut off from its largest region to the owner around them.
+def merge_islands(owner, adjacency, areas, locked, max_rounds=10, pieces=None):
+    """Reassign each bone's faces cut off from its largest region (within each piece, when
+    `pieces` is given: a bone may own several loose pieces) to the owner around them.
     Returns (owner, number of islands merged)."""
     owner = owner.copy()
     merged = 0
     coo = adjacency.tocoo()
+    pieces = np.zeros(len(owner), dtype=np.int64) if pieces is None else np.asarray(pieces)
     for _ in range(max_rounds):
         n_comp, comp, comp_owner = _owner_components(owner, adjacency)
         comp_area = np.bincount(comp, weights=areas, minlength=n_comp)
-        # The main region of each bone: its component of largest area.
-        order = np.lexsort((-comp_area, comp_owner))
+        comp_piece = np.zeros(n_comp, dtype=np.int64)
+        comp_piece[comp] = pieces
+        # The main region of each bone in each piece: its component of largest area.
+        key = comp_owner * (int(pieces.max()) + 1) + comp_piece
+        order = np.lexsort((-comp_area, key))
         main = np.zeros(n_comp, bool)
         first = np.ones(n_comp, bool)
-        first[1:] = comp_owner[order][1:] != comp_owner[order][:-1]
+        first[1:] = key[order][1:] != key[order][:-1]
         main[order[first]] = True
         stray = ~main[comp] & ~locked & (owner >= 0)
         if not stray.any():
@@ -240,24 +428,31 @@ def merge_islands(owner, adjacency, areas, locked, max_rounds=10):
     return owner, merged
 
 
-def count_islands(owner, adjacency, n_bones):
-    """Connected regions per bone (faces joined through shared edges)."""
+def count_islands(owner, adjacency, n_bones, pieces=None):
+    """Connected regions per bone (faces joined through shared edges). With `pieces`, the
+    regions beyond one per piece the bone owns faces in (the stray islands)."""
     _, _, comp_owner = _owner_components(owner, adjacency)
-    return np.bincount(comp_owner[comp_owner >= 0], minlength=n_bones)
+    regions = np.bincount(comp_owner[comp_owner >= 0], minlength=n_bones)
+    if pieces is None:
+        return regions
+    pairs = np.unique(np.stack([owner, np.asarray(pieces)], axis=1)[owner >= 0], axis=0)
+    return regions - np.bincount(pairs[:, 0], minlength=n_bones) + (regions > 0)
 
 
 def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=None,
             tail_free=None, delta=None, locked=None, locked_owner=None, merge=True,
-            progress=None):
+            progress=None, inside_only=True, whole_pieces=True):
     """Owner bone per face (DESIGN.md §1.4). Returns (owner (faces,), SegmentationReport).
 
     vertices (n, 3) welded rest positions; polygons (corners, loop_starts, loop_totals);
     skeleton the bone segments (skeleton.skeleton_from_joints for imported rigs); active (B,)
     bones that may own faces; head_free / tail_free (B,) ends where the control domain is open
-    (default: heads without an active parent, tails without an active child); delta the penalty
-    and threshold length (None: DEFAULT_DELTA_FACTOR × the median face-to-skeleton
-    distance); locked (faces,) faces that keep locked_owner;
-    merge: merge stray islands (off only for inspection).
+    (default: heads without an active parent, tails without an active child; an open end reaches
+    FREE_REACH bone lengths); delta the penalty and threshold length (None: DEFAULT_DELTA_FACTOR
+    × the median face-to-skeleton distance); locked (faces,) faces that keep locked_owner;
+    merge: merge stray islands (off only for inspection); inside_only: bones less than half
+    inside the mesh own nothing and the others count by their inside part (skipped when no bone
+    is inside: a flat or open mesh); whole_pieces: loose pieces owned as a whole (DESIGN.md §1.5).
     """
     say = progress or (lambda fraction, text: None)
     corners, starts, totals = (np.asarray(a, dtype=np.int64) for a in polygons)
@@ -265,9 +460,27 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     if n_faces == 0:
         raise InvalidInputError("the mesh has no faces to segment")
     b_count = skeleton.count
-    active = np.ones(b_count, bool) if active is None else np.asarray(active, bool)
+    active = np.ones(b_count, bool) if active is None else np.asarray(active, bool).copy()
     if not active.any():
         raise OwnershipError("no bone may own faces: the armature needs deform bones")
+    if delta is not None and (not np.isfinite(delta) or delta <= 0):
+        raise InvalidInputError(f"delta must be a positive length, got {delta}")
+    locked = np.zeros(n_faces, bool) if locked is None else np.asarray(locked, bool)
+    report = SegmentationReport(locked=int(locked.sum()))
+    tris, tri_face = triangulate_polygons(corners, starts, totals)
+    centroids, areas = face_centroids_and_areas(vertices, tris, tri_face, n_faces)
+
+    # The skeleton lies inside the shape (the paper's premise): a bone mostly in the air (a root
+    # at the floor, a control bone, another body part's bone) owns nothing; a partly outside
+    # bone counts by its inside part.
+    say(0.05, "bones inside")
+    inside, samples, lo, hi = bone_inside(skeleton, crossings, vertices, active)
+    if inside_only and inside[active].any():
+        # Most of a bone inside the shape (choice: a majority, like the pieces' rule below).
+        mostly = hi - lo >= 0.5
+        report.outside_bones = int(np.count_nonzero(active & ~mostly))
+        active &= mostly
+        skeleton, report.clipped_bones = _clip_to_inside(skeleton, lo, hi)
     parents = skeleton.parents
     has_child = np.zeros(b_count, bool)
     has_child[parents[(parents >= 0) & active]] = True
@@ -275,42 +488,59 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
         head_free = (parents < 0) | ~active[np.maximum(parents, 0)]
     head_free = np.asarray(head_free, bool)
     tail_free = ~has_child if tail_free is None else np.asarray(tail_free, bool)
-    locked = np.zeros(n_faces, bool) if locked is None else np.asarray(locked, bool)
-    report = SegmentationReport(locked=int(locked.sum()))
 
-    tris, tri_face = triangulate_polygons(corners, starts, totals)
-    centroids, areas = face_centroids_and_areas(vertices, tris, tri_face, n_faces)
-    if delta is not None and (not np.isfinite(delta) or delta <= 0):
-        raise InvalidInputError(f"delta must be a positive length, got {delta}")
     say(0.1, "distances")
-    bones, d_eff, s, nearest = _nearest_candidates(centroids, skeleton, head_free, tail_free,
-                                                   active, CANDIDATES)
+    dom, near, nearest = _nearest_candidates(centroids, skeleton, head_free, tail_free,
+                                             active, CANDIDATES)
     if delta is None:
         delta = DEFAULT_DELTA_FACTOR * float(np.median(nearest))
     report.delta = float(delta)
     todo = ~locked
     say(0.3, "crossings")
-    best, owner, clear, clear_owner, n_first = _penalised(centroids, skeleton, bones, d_eff, s,
-                                                          crossings, delta, todo)
-    report.penalised = n_first
+    best, owner, report.penalised = _penalised(centroids, skeleton, *dom, crossings, delta,
+                                               todo)
     by_distance = todo & (best < delta)
-    # Beyond δ: the nearest bone reached without crossing the surface, first among the control
-    # domains, then among all bones (choice, measured: bench --segmentation); else geodesic.
-    by_clear = todo & ~by_distance & np.isfinite(clear)
-    owner[by_clear] = clear_owner[by_clear]
-    rest = np.nonzero(todo & ~by_distance & ~by_clear)[0]
-    report.by_clear_line = int(by_clear.sum())
     report.by_distance = int(by_distance.sum())
-    say(0.6, "geodesic")
-    if len(rest):
-        owner[rest] = _geodesic_owner(vertices, tris, tri_face, rest, centroids, skeleton,
-                                      active)
-        report.by_geodesic = len(rest)
+    # Beyond δ: the in-domain bone of smallest d + n δ within reach; else the geodesic rule,
+    # kept when its bone is within reach (choice, measured: bench --segmentation).
+    beyond = np.nonzero(todo & ~by_distance)[0]
+    if len(beyond):
+        dom_owner, allowed, best_owner, out = _reach(
+            centroids[beyond], skeleton, [x[beyond] for x in dom], [x[beyond] for x in near],
+            crossings, delta, head_free, tail_free)
+        report.beyond_reach = int(out.sum())
+        clear = dom_owner >= 0
+        owner[beyond[clear]] = dom_owner[clear]
+        report.by_clear_line = int(clear.sum())
+        rest = np.nonzero(~clear)[0]
+        if len(rest):
+            say(0.6, "geodesic")
+            geo = _geodesic_owner(vertices, tris, tri_face, beyond[rest], centroids, skeleton,
+                                  active)
+            ok = (allowed[rest] == geo[:, None]).any(axis=1) & (geo >= 0)
+            owner[beyond[rest]] = np.where(ok, geo, best_owner[rest])
+            report.by_geodesic = int(ok.sum())
     if locked.any():
         owner[locked] = np.asarray(locked_owner)[locked]
+
+    say(0.7, "pieces")
+    piece, report.pieces = face_pieces(vertices, tris, tri_face, n_faces)
+    if whole_pieces and report.pieces > 1:
+        whole = _whole_pieces(piece, report.pieces, inside & active[:, None], samples,
+                              vertices, tris, tri_face, centroids, areas, skeleton, active)
+        # A piece with locked faces: its other faces follow its locked faces' main owner.
+        if locked.any():
+            lp = np.zeros((report.pieces, b_count))
+            np.add.at(lp, (piece[locked], owner[locked]), areas[locked] + 1e-300)
+            has = lp.max(axis=1) > 0
+            whole[has & (whole >= 0)] = np.argmax(lp[has & (whole >= 0)], axis=1)
+        rigid = (whole[piece] >= 0) & ~locked
+        owner[rigid] = whole[piece][rigid]
+        report.whole_pieces = int(np.count_nonzero(whole >= 0))
     say(0.8, "islands")
     adjacency = face_adjacency(corners, starts, totals, n_faces)
     if merge:
-        owner, report.merged_islands = merge_islands(owner, adjacency, areas, locked)
+        owner, report.merged_islands = merge_islands(owner, adjacency, areas, locked,
+                                                     pieces=piece)
     say(1.0, "segmented")
     return owner, report

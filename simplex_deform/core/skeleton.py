@@ -176,11 +176,12 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
 
     A bone keeps its tail where it reaches a child's head; otherwise its segment runs to the head
     of one child (the one continuing the parent's direction; for a root, the one with the largest
-    subtree). A leaf points along its parent's direction, as far as the mesh points beyond its
-    head that are nearer to it than to any other bone reach. A bone whose children all sit on its
-    head (a glTF root joint) has no segment of its own: it keeps its given tail and is marked
-    inactive, as are bones the caller marks inactive (their joints give no direction). Returns
-    (Skeleton, active (B,) bool). tolerance is relative to the skeleton size.
+    subtree). A leaf covers the mesh part beyond its parent that is nearer to it than to any
+    other bone: it points at that part's mean and reaches its 95th percentile (_leaf_segment).
+    A bone whose children all sit on its head (a glTF root joint) has no segment of its own: it
+    keeps its given tail and is marked inactive, as are bones the caller marks inactive (their
+    joints give no direction). Returns (Skeleton, active (B,) bool). tolerance is relative to
+    the skeleton size.
     """
     heads = _finite_points(heads, "bone heads")
     tails = _finite_points(tails, "bone tails")
@@ -216,10 +217,11 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
         else:
             leaves.append(b)
     for b in leaves:
-        direction = _incoming_direction(heads, parents, b, tol, given)
-        if direction is None:
-            direction = (tails[b] - heads[b]) / np.linalg.norm(tails[b] - heads[b])
-        length = _leaf_length(b, heads, new_tails, direction, active, leaves, points, parents)
+        incoming = _incoming_direction(heads, parents, b, tol, given)
+        if incoming is None:
+            incoming = (tails[b] - heads[b]) / np.linalg.norm(tails[b] - heads[b])
+        direction, length = _leaf_segment(b, heads, new_tails, incoming, active, leaves,
+                                          points, parents)
         new_tails[b] = heads[b] + length * direction
     return Skeleton(heads, new_tails, parents), active
 
@@ -236,25 +238,36 @@ def _incoming_direction(heads, parents, b, tol, usable):
     return None
 
 
-def _leaf_length(b, heads, tails, direction, active, leaves, points, parents):
-    """How far the mesh reaches beyond a leaf's head along its direction (points nearer to the
-    leaf's ray than to any other segment); without points, half the parent's length."""
+def _leaf_segment(b, heads, tails, incoming, active, leaves, points, parents):
+    """Direction and length of a leaf (DESIGN.md §1.4): the mesh part beyond its parent (points
+    past the plane through the leaf's head across the incoming direction) that is nearer to the
+    leaf's head than to any other bone (other leaves: their heads). The leaf points at that
+    part's mean and reaches its 95th percentile along it, so it stays inside the part (a toe turns
+    forward, a fingertip follows its finger). Without such points: the incoming direction, half
+    the parent's length."""
     p = parents[b]
     fallback = 0.5 * np.linalg.norm(tails[p] - heads[p]) if p >= 0 else 1.0
     if points is None or len(points) == 0:
-        return fallback
+        return incoming, fallback
     pts = np.asarray(points, dtype=np.float64)
-    pts = pts[:: max(1, len(pts) // LEAF_SAMPLE)]  # a percentile needs no more points
-    proj = (pts - heads[b]) @ direction
-    ahead = proj > 0
-    ray_dist = np.linalg.norm(pts - heads[b] - np.maximum(proj, 0)[:, None] * direction, axis=1)
-    others = [k for k in range(len(heads)) if active[k] and k != b and k not in leaves]
-    closest = ahead.copy()
-    for k in others:
-        closest &= ray_dist < segment_distance(pts, heads[k], tails[k])
-    if not closest.any():
-        return fallback
-    return max(float(np.percentile(proj[closest], 95)), 1e-3 * fallback)
+    pts = pts[:: max(1, len(pts) // LEAF_SAMPLE)]  # a mean and a percentile need no more
+    rel = pts - heads[b]
+    own = np.linalg.norm(rel, axis=1)
+    part = rel @ incoming > 0
+    leaf_set = set(leaves)
+    for k in range(len(heads)):
+        if k == b or k == p or not active[k]:
+            continue
+        other = np.linalg.norm(pts - heads[k], axis=1) if k in leaf_set else \
+            segment_distance(pts, heads[k], tails[k])
+        part &= own < other
+    if not part.any():
+        return incoming, fallback
+    mean = rel[part].mean(axis=0)
+    norm = np.linalg.norm(mean)
+    direction = mean / norm if norm > 0 else incoming
+    length = float(np.percentile(rel[part] @ direction, 95))
+    return direction, max(length, 1e-3 * fallback)
 
 
 def object_motion(mesh_world, target_rest_world, target_world):

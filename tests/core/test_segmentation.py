@@ -52,9 +52,10 @@ def test_an_arm_face_beside_the_torso_goes_to_the_arm_through_the_penalty():
     assert (owner[probe] == 1).all()
     assert (owner[arm_faces] == 1).mean() > 0.99
     # Without the crossing count the same faces go to the torso: the penalty is what decides
-    # (before island merging, which would also pull them back).
+    # (per face: before island merging and the loose-piece rule, which would also pull them
+    # back).
     blind, _ = seg.segment(v, as_polygons(t), sk, delta=0.8, crossings=_no_crossings,
-                           merge=False)
+                           merge=False, whole_pieces=False)
     assert (blind[probe] == 0).all()
 
 
