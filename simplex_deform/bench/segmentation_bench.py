@@ -9,7 +9,9 @@ import numpy as np
 from ..core import segmentation as seg
 from ..core.mesh import triangulate_polygons
 
-RIGS = ("RiggedSimple", "RiggedFigure", "CesiumMan", "Fox")
+RIGS = (("RiggedSimple", None), ("RiggedFigure", None), ("CesiumMan", None), ("Fox", None),
+        ("RobotExpressive", "Hand.L"), ("RobotExpressive", "Hand.R"))
+PICTURES = ("Fox", "RobotExpressive Hand.L", "RobotExpressive Hand.R")
 
 
 def weight_owner(weights, corners, starts, totals):
@@ -111,9 +113,128 @@ def render_owners(row, path):
     scene = bpy.context.scene
     render.workbench(scene, resolution=(520, 520), colour="VERTEX")
     fox = row["rig"] == "Fox.glb"
-    render.frame_camera(scene, [obj], margin=1.1,
-                        direction=(0.8, 1.0, -0.3) if fox else (-0.5, 1.0, -0.1))
+    hand = "Hand" in row.get("label", "")
+    direction = (0.8, 1.0, -0.3) if fox else (0.2, 0.3, -1.0) if hand else (-0.5, 1.0, -0.1)
+    render.frame_camera(scene, [obj], margin=1.1, direction=direction)
     return render.render_still(scene, path)
+
+
+def _tube_between(a, b, radius, rings=6, sides=10, squash=1.0):
+    """A closed tube from point a to point b (its cross-section squashed along one side)."""
+    from ..core import shapes
+    from ..core.rotations import minimal_rotation
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    length = float(np.linalg.norm(b - a))
+    v, t = shapes.tube(rings=rings, sides=sides, radius=radius, length=length)
+    v = v * [1.0, squash, 1.0]
+    rot = minimal_rotation(np.array([[0.0, 0.0, 1.0]]), ((b - a) / length)[None])[0]
+    return v @ rot.T + a, t
+
+
+def _assemble(parts):
+    """Concatenate (vertices, triangles, bone) parts: (vertices, triangles, owner per face)."""
+    vertices, triangles, owner, offset = [], [], [], 0
+    for v, t, bone in parts:
+        vertices.append(v)
+        triangles.append(t + offset)
+        owner.append(np.full(len(t), bone))
+        offset += len(v)
+    return np.concatenate(vertices), np.concatenate(triangles), np.concatenate(owner)
+
+
+def procedural_hand(radius=0.1, sink=0.5):
+    """A palm and five fingers of three separate pieces each (a Mixamo-style hand): fingers
+    side by side and touching, every piece overlapping the next one past the knuckle, the bones
+    sunk toward the palm side by `sink` of the finger radius (where a rig's joints sit). Returns
+    (vertices, triangles, Skeleton, owner per face: the bone each piece belongs to)."""
+    from ..core.skeleton import Skeleton
+
+    heads, tails, parents = [[0.0, 0, 0]], [[1.0, 0, 0]], [-1]
+    parts = [(*_tube_between([-0.05, 0, 0], [1.05, 0, 0], 0.45, rings=8, sides=16,
+                             squash=0.3), 0)]
+    bases = [([1.0, y, 0.0], [1.0, 0.0, 0.0]) for y in (-0.3, -0.1, 0.1, 0.3)]
+    bases.insert(0, ([0.35, -0.42, 0.0], [0.6, -0.8, 0.0]))  # the thumb
+    for base, direction in bases:
+        d = np.asarray(direction) / np.linalg.norm(direction)
+        joint = np.asarray(base)
+        parent = 0
+        for length in (0.3, 0.25, 0.22):
+            bone = len(heads)
+            heads.append(joint + [0.0, 0.0, -sink * radius])
+            tails.append(joint + length * d + [0.0, 0.0, -sink * radius])
+            parents.append(parent)
+            parts.append((*_tube_between(joint - 0.03 * d, joint + 1.3 * length * d, radius),
+                          bone))
+            joint, parent = joint + length * d, bone
+    v, t, owner = _assemble(parts)
+    return v, t, Skeleton(heads, tails, parents), owner
+
+
+def procedural_animal(front_legs=False):
+    """A quadruped: body, a fat head with an ear, four legs (separate pieces); the left hind
+    foot is a leaf whose end (an importer's guessed tail, poking out of the paw) points forward
+    at the head, across the whole body. The front of the head lies beyond the head bone's end
+    (it has a child, the ear) and outside every domain but the foot's open one. Returns
+    (vertices, triangles, Skeleton, owner per face by construction, foot bone)."""
+    from ..core.skeleton import Skeleton
+
+    heads = [[0.2, 0, 0], [2.0, 0, 0], [3.8, 0, 0], [4.4, 0, 0]]
+    tails = [[2.0, 0, 0], [3.8, 0, 0], [4.4, 0, 0], [4.4, 0, 1.0]]
+    parents = [-1, 0, 1, 2]
+    body_v, body_t = _tube_between([0, 0, 0], [3.95, 0, 0], 0.5, rings=24, sides=16)
+    centre = body_v[body_t].mean(axis=1)[:, 0]
+    parts = [(body_v, body_t, 0),
+             (*_tube_between([3.85, 0, 0], [5.3, 0, 0], 0.65, rings=10, sides=16), 2),
+             (*_tube_between([4.4, 0, 0.5], [4.4, 0, 1.1], 0.12, rings=5), 3)]
+    legs = ((0.4, 0.3, 0), (0.4, -0.3, 0), (3.6, 0.3, 1), (3.6, -0.3, 1))
+    for x, y, spine in legs[:4 if front_legs else 2]:
+        hip, knee, ankle = [x, y, -0.1], [x, y, -0.9], [x, y, -1.5]
+        thigh, shin = len(heads), len(heads) + 1
+        heads += [hip, knee]
+        tails += [knee, ankle]
+        parents += [spine, thigh]
+        parts.append((*_tube_between([x, y, -0.2], [x, y, -0.9], 0.15, rings=8), thigh))
+        parts.append((*_tube_between([x, y, -0.9], [x, y, -1.6], 0.15, rings=8), shin))
+        if x < 1 and y > 0:  # the leaf: its end points at the head, 4 units away
+            foot = len(heads)
+            aim = np.array([4.6, 0.0, 0.0]) - ankle
+            toe = np.asarray(ankle) + 0.3 * aim / np.linalg.norm(aim)
+            heads.append(ankle)
+            tails.append(toe)
+            parents.append(shin)
+            paw = np.asarray(ankle) + 0.15 * aim / np.linalg.norm(aim)
+            parts.append((*_tube_between(np.asarray(ankle) - 0.05 * aim / np.linalg.norm(aim),
+                                         paw, 0.12, rings=5), foot))
+    v, t, owner = _assemble(parts)
+    owner[:len(body_t)] = np.where(centre < 2.0, 0, 1)  # the body: one piece, two bones
+    return v, t, Skeleton(heads, tails, parents), owner, foot
+
+
+def measure_procedural(name, crossings_for=None):
+    """Segment a procedural mesh (no weights) and score it against its owners by
+    construction. crossings_for(vertices, triangles) -> crossings (default: the ray caster)."""
+    if crossings_for is None:
+        from ..blender import raycast
+
+        crossings_for = raycast.crossing_counter
+    made = procedural_hand() if name == "hand" else procedural_animal()
+    v, t, skeleton, reference = made[:4]
+    polygons = (t.ravel(), 3 * np.arange(len(t)), np.full(len(t), 3))
+    t0 = time.perf_counter()
+    owner, report = seg.segment(v, polygons, skeleton, crossings=crossings_for(v, t))
+    seconds = time.perf_counter() - t0
+    _, areas = seg.face_centroids_and_areas(v, t, np.arange(len(t)), len(t))
+    agree, gross = scores(owner, reference, areas, skeleton.parents)
+    adjacency = seg.face_adjacency(*polygons, len(t))
+    pieces, _ = seg.face_pieces(v, t, np.arange(len(t)), len(t))
+    stray = int(np.maximum(seg.count_islands(owner, adjacency, skeleton.count, pieces) - 1,
+                           0).sum())
+    return {"rig": name, "label": f"procedural {name}", "faces": len(t),
+            "bones": skeleton.count, "active": skeleton.count, "agreement": agree,
+            "gross": gross, "stray_islands": stray, "seconds": seconds, "report": report,
+            "owner": owner, "reference": reference, "pieces": pieces, "skeleton": skeleton,
+            "extra": made[4:]}
 
 
 def speed(faces=100_000, bones=60):
@@ -130,22 +251,38 @@ def speed(faces=100_000, bones=60):
 
 
 def main(data_dir, out_dir=None, say=print):
-    say("| rig | faces | bones (active) | agreement | gross errors | stray islands | by geodesic "
-        "| seconds |")
-    say("|---|---|---|---|---|---|---|---|")
+    say("| mesh | faces | bones | weights hint: agreement / gross / stray | no weights: "
+        "agreement / gross / stray | automatic δ | outside bones | whole pieces | seconds |")
+    say("|---|---|---|---|---|---|---|---|---|")
     rows = []
-    for name in RIGS:
-        row = measure_rig(os.path.join(data_dir, f"{name}.glb"))
+
+    def line(label, row, hinted):
+        rep = row["report"]
+        hint = (f"{hinted['agreement']:.3f} / {100 * hinted['gross']:.2f}% / "
+                f"{hinted['stray_islands']}") if hinted else "—"
+        say(f"| {label} | {row['faces']} | {row['bones']} ({row['active']}) | {hint} "
+            f"| {row['agreement']:.3f} / {100 * row['gross']:.2f}% / {row['stray_islands']} "
+            f"| {rep.delta:.4g} | {rep.outside_bones} | {rep.whole_pieces} of {rep.pieces} "
+            f"| {row['seconds']:.2f} |")
+
+    for name, mesh in RIGS:
+        path = os.path.join(data_dir, f"{name}.glb")
+        hinted = measure_rig(path, mesh=mesh, weights=True)
+        row = measure_rig(path, mesh=mesh, weights=False)
+        row["hinted"] = hinted
         rows.append(row)
-        if out_dir and name in ("CesiumMan", "Fox"):
+        if out_dir and row["label"] in PICTURES:
             os.makedirs(out_dir, exist_ok=True)
-            row["picture"] = render_owners(row, os.path.join(out_dir, f"segments_{name}.png"))
-        say(f"| {name} | {row['faces']} | {row['bones']} ({row['active']}) "
-            f"| {row['agreement']:.3f} | {100 * row['gross']:.2f}% | {row['stray_islands']} "
-            f"| {row['report'].by_geodesic} | {row['seconds']:.2f} |")
+            slug = row["label"].replace(" ", "_")
+            row["picture"] = render_owners(row, os.path.join(out_dir, f"segments_{slug}.png"))
+        line(row["label"], row, hinted)
+    for name in ("hand", "animal"):
+        row = measure_procedural(name)
+        rows.append(row)
+        line(row["label"], row, None)
     for row in rows:
         if "picture" in row:
-            say(f"picture: {row['picture']}")
+            say(f"picture (no weights): {row['picture']}")
     faces, bones, seconds = speed()
     say(f"speed: {faces} faces, {bones} bones segmented in {seconds:.2f} s")
     return rows

@@ -207,13 +207,14 @@ def _penalised(points, skeleton, bones, d_eff, s, crossings, delta, todo):
 
 
 def _in_domain(points, bones, skeleton, head_free, tail_free):
-    """(m, k) whether each point lies in each given bone's control domain."""
+    """(m, k) how far each point lies beyond each given bone's control domain along the bone
+    (a length; 0 inside the domain)."""
     h = skeleton.heads[bones]
     axis = skeleton.tails[bones] - h
     s = ((points[:, None] - h) * axis).sum(axis=2) / (axis * axis).sum(axis=2)
     low = np.where(head_free[bones], -FREE_REACH, 0.0)
     high = np.where(tail_free[bones], 1.0 + FREE_REACH, 1.0)
-    return (s >= low) & (s <= high)
+    return (np.maximum(low - s, 0) + np.maximum(s - high, 0)) * np.linalg.norm(axis, axis=2)
 
 
 def _reach(points, skeleton, dom, near, crossings, delta, head_free, tail_free):
@@ -241,7 +242,8 @@ def _reach(points, skeleton, dom, near, crossings, delta, head_free, tail_free):
     order = np.argsort(d, axis=1)
     cand, d = np.take_along_axis(cand, order, axis=1), np.take_along_axis(d, order, axis=1)
     ends = np.take_along_axis(ends, order[..., None], axis=1)
-    inside = _in_domain(points, cand, skeleton, head_free, tail_free) & np.isfinite(d)
+    beyond = _in_domain(points, cand, skeleton, head_free, tail_free)
+    inside = (beyond == 0) & np.isfinite(d)
     score = np.full(d.shape, np.inf)
     reach = np.full(m, np.inf)
     for r in range(d.shape[1]):
@@ -262,21 +264,28 @@ def _reach(points, skeleton, dom, near, crossings, delta, head_free, tail_free):
                          cand[rows, pick], -1)
     first_in = np.argmax(inside, axis=1)
     out_of_reach = inside.any(axis=1) & ~ok[rows, first_in]
-    best_owner = cand[rows, np.argmin(score, axis=1)]
+    # Out of every domain (beyond a joint): the admissible bone whose domain the face is
+    # nearest to entering, with its distance (d + n δ + the length beyond the domain).
+    best_owner = cand[rows, np.argmin(np.where(ok, score + beyond, np.inf), axis=1)]
     return dom_owner, np.where(ok, cand, -1), best_owner, out_of_reach
 
 
 def _inside_points(points, crossings, far, directions):
-    """Whether each point lies inside the mesh: odd crossings to a far point, majority vote."""
+    """Whether each point lies inside the mesh: odd crossings to a far point (majority vote),
+    or every ray meets the surface (a point inside two overlapping pieces crosses an even
+    number of times)."""
     votes = np.zeros(len(points), dtype=np.int64)
+    enclosed = np.ones(len(points), bool)
     for u in directions:
-        votes += np.asarray(crossings(points, points + far * u), dtype=np.int64) % 2
-    return 2 * votes > len(directions)
+        n = np.asarray(crossings(points, points + far * u), dtype=np.int64)
+        votes += n % 2
+        enclosed &= n > 0
+    return (2 * votes > len(directions)) | enclosed
 
 
 def bone_inside(skeleton, crossings, vertices, active):
-    """Which part of each active bone lies inside the mesh (parity of crossings to far points,
-    majority over _DIRECTIONS): (inside (B, SAMPLES) bool at t = j / (SAMPLES - 1), the sample
+    """Which part of each active bone lies inside the mesh (_inside_points along
+    _DIRECTIONS): (inside (B, SAMPLES) bool at t = j / (SAMPLES - 1), the sample
     points (B, SAMPLES, 3), lo (B,), hi (B,)): the inside part runs from parameter lo to hi,
     its ends found by bisection between samples (lo = hi = 0: wholly outside)."""
     t = np.linspace(0.0, 1.0, SAMPLES)
@@ -334,29 +343,58 @@ def face_pieces(vertices, triangles, triangle_face, n_faces):
     return piece, count
 
 
+NEIGHBOURS = 16  # vertices looked at around a point to find the piece containing it
+
+
+def _containing_piece(points, vertices, triangles, vertex_piece, n_pieces):
+    """The piece each (inside) point lies in: among the pieces of its nearest vertices, those
+    it is behind (against the outward vertex normal of the piece's nearest vertex), the deepest;
+    else the piece of the nearest vertex."""
+    u = vertices[triangles]
+    face_n = np.cross(u[:, 1] - u[:, 0], u[:, 2] - u[:, 0])
+    tri_piece = vertex_piece[triangles[:, 0]]
+    # Outward: flip a piece whose signed volume is negative (inward-wound triangles).
+    volume = np.bincount(tri_piece, weights=(face_n * u[:, 0]).sum(axis=1), minlength=n_pieces)
+    face_n *= np.where(volume[tri_piece] < 0, -1.0, 1.0)[:, None]
+    normal = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(normal, triangles[:, k], face_n)
+    k = min(NEIGHBOURS, len(vertices))
+    dist, idx = cKDTree(vertices).query(points, k=k)
+    dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
+    pc = vertex_piece[idx]
+    first = np.ones(pc.shape, bool)  # the nearest vertex of each piece (columns are sorted)
+    for j in range(1, k):
+        first[:, j] = ~(pc[:, :j] == pc[:, j:j + 1]).any(axis=1)
+    behind = ((points[:, None] - vertices[idx]) * normal[idx]).sum(axis=2) < 0
+    depth = np.where(first & behind, dist, -1.0)
+    pick = np.argmax(depth, axis=1)
+    rows = np.arange(len(points))
+    return np.where(depth[rows, pick] >= 0, pc[rows, pick], pc[:, 0])
+
+
 def _whole_pieces(piece, n_pieces, inside, points, vertices, triangles, triangle_face,
                   centroids, areas, skeleton, active):
     """Owner of each piece owned as a whole (-1: a skin, segmented per face). DESIGN.md §1.5:
     a piece holds a bone when most of the bone's inside part is nearest to it; a piece holding
     two or more bones is a skin spanning their joint. Any other piece (a finger segment, a joint
-    ball, an eye) goes whole to the bone it holds, else the bone with most of its inside samples
-    in it, else the bone nearest over the whole piece (area-weighted mean distance)."""
+    ball, an eye) goes whole to the bone it holds, else to the bone nearest over the whole piece
+    (area-weighted mean distance of its faces to the bone segment)."""
     vertex_piece = np.zeros(len(vertices), dtype=np.int64)
     vertex_piece[triangles.ravel()] = piece[np.repeat(triangle_face, 3)]
     b_idx, j_idx = np.nonzero(inside)
     in_piece = np.zeros((n_pieces, skeleton.count))
     if len(b_idx):
-        nearest = cKDTree(vertices).query(points[b_idx, j_idx])[1]
-        np.add.at(in_piece, (vertex_piece[nearest], b_idx), 1.0)
+        where = _containing_piece(points[b_idx, j_idx], vertices, triangles, vertex_piece,
+                                  n_pieces)
+        np.add.at(in_piece, (where, b_idx), 1.0)
     total = inside.sum(axis=1)
     held = in_piece * 2 > np.maximum(total, 1)[None]
     n_held = held.sum(axis=1)
     owner = np.full(n_pieces, -1, dtype=np.int64)
     one = n_held == 1
     owner[one] = np.argmax(held[one], axis=1)
-    some = (n_held == 0) & (in_piece.max(axis=1) > 0)
-    owner[some] = np.argmax(in_piece[some], axis=1)
-    rest = np.nonzero((n_held == 0) & ~some)[0]
+    rest = np.nonzero(n_held == 0)[0]
     if len(rest):
         faces = np.nonzero(np.isin(piece, rest))[0]
         mean = np.zeros((n_pieces, skeleton.count))
@@ -365,7 +403,7 @@ def _whole_pieces(piece, n_pieces, inside, points, vertices, triangles, triangle
             _, plain, _ = _block_distances(centroids[f], skeleton.heads, skeleton.tails,
                                            np.zeros(skeleton.count, bool),
                                            np.zeros(skeleton.count, bool), active)
-            np.add.at(mean, piece[f], areas[f, None] * plain)
+            np.add.at(mean, piece[f], areas[f, None] * np.where(np.isfinite(plain), plain, 1e300))
         owner[rest] = np.argmin(mean[rest], axis=1)
     return owner
 
@@ -441,7 +479,7 @@ def count_islands(owner, adjacency, n_bones, pieces=None):
 
 def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=None,
             tail_free=None, delta=None, locked=None, locked_owner=None, merge=True,
-            progress=None, inside_only=True, whole_pieces=True):
+            progress=None, inside_only=True, whole_pieces=True, fallback="domain"):
     """Owner bone per face (DESIGN.md §1.4). Returns (owner (faces,), SegmentationReport).
 
     vertices (n, 3) welded rest positions; polygons (corners, loop_starts, loop_totals);
@@ -501,8 +539,9 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
                                                todo)
     by_distance = todo & (best < delta)
     report.by_distance = int(by_distance.sum())
-    # Beyond δ: the in-domain bone of smallest d + n δ within reach; else the geodesic rule,
-    # kept when its bone is within reach (choice, measured: bench --segmentation).
+    # Beyond δ: the in-domain bone of smallest d + n δ within reach; else the fallback (choice,
+    # measured without weights, bench --segmentation: "domain" against "geodesic", Fox gross
+    # 0.84% against 1.31%, RiggedFigure agreement 0.680 against 0.623).
     beyond = np.nonzero(todo & ~by_distance)[0]
     if len(beyond):
         dom_owner, allowed, best_owner, out = _reach(
@@ -513,7 +552,8 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
         owner[beyond[clear]] = dom_owner[clear]
         report.by_clear_line = int(clear.sum())
         rest = np.nonzero(~clear)[0]
-        if len(rest):
+        owner[beyond[rest]] = best_owner[rest]
+        if len(rest) and fallback == "geodesic":
             say(0.6, "geodesic")
             geo = _geodesic_owner(vertices, tris, tri_face, beyond[rest], centroids, skeleton,
                                   active)

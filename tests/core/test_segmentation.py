@@ -59,14 +59,17 @@ def test_an_arm_face_beside_the_torso_goes_to_the_arm_through_the_penalty():
     assert (blind[probe] == 0).all()
 
 
-def test_a_face_outside_every_domain_is_assigned_by_the_geodesic_rule():
+@pytest.mark.parametrize("fallback", ["domain", "geodesic"])
+def test_a_face_outside_every_domain_goes_to_the_nearer_side_of_the_gap(fallback):
     v, t = shapes.tube(rings=41, sides=12)
     # A gap between the two bones' segments: faces with 0.9 < z < 1.1 are in neither domain.
     sk = Skeleton([[0, 0, 0.0], [0, 0, 1.1]], [[0, 0, 0.9], [0, 0, 2.0]], [-1, 0])
-    owner, report = seg.segment(v, as_polygons(t), sk, crossings=brute_force_crossings(v, t))
+    owner, report = seg.segment(v, as_polygons(t), sk, crossings=brute_force_crossings(v, t),
+                                fallback=fallback)
     z = _centroids(v, t)[:, 2]
     gap = (z > 0.9) & (z < 1.1)
-    assert report.by_geodesic == int(gap.sum()) > 0
+    assert report.by_clear_line == 0
+    assert report.by_geodesic == (int(gap.sum()) if fallback == "geodesic" else 0)
     assert (owner[gap & (z < 0.98)] == 0).all() and (owner[gap & (z > 1.02)] == 1).all()
 
 
