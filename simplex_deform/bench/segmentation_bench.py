@@ -11,7 +11,7 @@ from ..core.mesh import triangulate_polygons
 
 RIGS = (("RiggedSimple", None), ("RiggedFigure", None), ("CesiumMan", None), ("Fox", None),
         ("RobotExpressive", "Hand.L"), ("RobotExpressive", "Hand.R"))
-PICTURES = ("Fox", "RobotExpressive Hand.L", "RobotExpressive Hand.R")
+PICTURES = ("CesiumMan", "Fox", "RobotExpressive Hand.L", "RobotExpressive Hand.R")
 
 
 def weight_owner(weights, corners, starts, totals):
@@ -114,7 +114,7 @@ def render_owners(row, path):
     render.workbench(scene, resolution=(520, 520), colour="VERTEX")
     fox = row["rig"] == "Fox.glb"
     hand = "Hand" in row.get("label", "")
-    direction = (0.8, 1.0, -0.3) if fox else (0.2, 0.3, -1.0) if hand else (-0.5, 1.0, -0.1)
+    direction = (0.8, 1.0, -0.3) if fox else (0.0, 1.0, 0.25) if hand else (-0.5, 1.0, -0.1)
     render.frame_camera(scene, [obj], margin=1.1, direction=direction)
     return render.render_still(scene, path)
 
