@@ -41,7 +41,7 @@ class SegmentationReport:
     merged_islands: int = 0
     locked: int = 0
     beyond_reach: int = 0  # faces whose nearest in-domain bone was far beyond a nearer one
-    outside_bones: int = 0  # active bones less than half inside the mesh: they own no faces
+    outside_bones: int = 0  # bones in the air (head outside, most of the length): own nothing
     clipped_bones: int = 0  # bones partly outside: only their inside part counts
     pieces: int = 0  # connected pieces of the welded mesh
     whole_pieces: int = 0  # pieces owned as a whole by one bone (DESIGN.md §1.5)
@@ -488,10 +488,15 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     (default: heads without an active parent, tails without an active child; an open end reaches
     FREE_REACH bone lengths); delta the penalty and threshold length (None: DEFAULT_DELTA_FACTOR
     × the median face-to-skeleton distance); locked (faces,) faces that keep locked_owner;
-    merge: merge stray islands (off only for inspection); inside_only: bones less than half
-    inside the mesh own nothing and the others count by their inside part (skipped when no bone
-    is inside: a flat or open mesh); whole_pieces: loose pieces owned as a whole (DESIGN.md §1.5).
+    merge: merge stray islands (off only for inspection); inside_only: a bone whose head lies
+    outside the mesh and most of its length too owns nothing, the others count by their inside
+    part (skipped when no bone is inside: a flat or open mesh); whole_pieces: loose pieces
+    owned as a whole (DESIGN.md §1.5); fallback, for a face beyond δ outside every domain within
+    reach: "domain", the bone whose domain it is nearest to entering (d + n δ + the length beyond
+    the domain), or "geodesic", the paper's shortest path to the joints (kept when in reach).
     """
+    if fallback not in ("domain", "geodesic"):
+        raise InvalidInputError(f"fallback must be 'domain' or 'geodesic', got {fallback!r}")
     say = progress or (lambda fraction, text: None)
     corners, starts, totals = (np.asarray(a, dtype=np.int64) for a in polygons)
     n_faces = len(starts)
@@ -514,8 +519,9 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     say(0.05, "bones inside")
     inside, samples, lo, hi = bone_inside(skeleton, crossings, vertices, active)
     if inside_only and inside[active].any():
-        # Most of a bone inside the shape (choice: a majority, like the pieces' rule below).
-        mostly = hi - lo >= 0.5
+        # A bone counts when its head (the joint the rig places) is inside, or else most of
+        # its length (choice: a majority, like the pieces' rule below).
+        mostly = inside[:, 0] | (hi - lo >= 0.5)
         report.outside_bones = int(np.count_nonzero(active & ~mostly))
         active &= mostly
         skeleton, report.clipped_bones = _clip_to_inside(skeleton, lo, hi)

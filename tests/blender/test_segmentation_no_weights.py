@@ -35,7 +35,7 @@ TARGETS = {
 }
 # Measured misses (see README "Segmentation"): strict, so that meeting the target is noticed.
 MISSES = {
-    ("Fox", None): "agreement 0.735 < 0.75 (gross 0.84% and islands met)",
+    ("Fox", None): "agreement 0.741 < 0.75 (gross 0.84% and islands met)",
     ("RiggedFigure", None): "agreement 0.680, gross 2.31%: the artist's weights give the chest "
                             "bone Node_11 no face and the torso's top corners to the arms",
 }
