@@ -337,10 +337,11 @@ def _clip_to_inside(skeleton, lo, hi):
 
 def face_pieces(vertices, triangles, triangle_face, n_faces):
     """Connected piece of every face (vertex-connected parts of the welded mesh) and count."""
-    count, label = vertex_components(len(vertices), triangles)
+    _, label = vertex_components(len(vertices), triangles)
     piece = np.zeros(n_faces, dtype=np.int64)
     piece[triangle_face] = label[triangles[:, 0]]
-    return piece, count
+    used, piece = np.unique(piece, return_inverse=True)  # loose vertices are no pieces
+    return piece.reshape(-1), len(used)
 
 
 NEIGHBOURS = 16  # vertices looked at around a point to find the piece containing it
@@ -522,6 +523,7 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
         # A bone counts when its head (the joint the rig places) is inside, or else most of
         # its length (choice: a majority, like the pieces' rule below).
         mostly = inside[:, 0] | (hi - lo >= 0.5)
+        mostly |= ~(active & mostly).any()  # none would be left: keep them all
         report.outside_bones = int(np.count_nonzero(active & ~mostly))
         active &= mostly
         skeleton, report.clipped_bones = _clip_to_inside(skeleton, lo, hi)

@@ -103,3 +103,12 @@ def test_a_leaf_turns_to_the_mesh_part_beyond_its_parent():
     assert active.all()
     assert sk.axes[1] @ [0.0, 1.0, 0.0] > 0.9
     assert 0.3 < sk.lengths[1] <= 0.6 + 1e-9
+
+
+def test_loose_vertices_are_no_pieces_and_the_fallback_is_checked():
+    v, t = shapes.tube(rings=9, sides=8)
+    v = np.vstack([v, [[5.0, 5.0, 5.0]]])  # a vertex no face uses
+    owner, report = _segment(v, t, shapes.chain_skeleton(2))
+    assert report.pieces == 1 and report.whole_pieces == 0
+    with np.testing.assert_raises(seg.InvalidInputError):
+        _segment(v, t, shapes.chain_skeleton(2), fallback="nearest")
