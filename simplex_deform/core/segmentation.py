@@ -37,7 +37,8 @@ class SegmentationReport:
     by_distance: int = 0  # faces assigned by the penalised distance
     by_geodesic: int = 0  # faces assigned by the geodesic rule
     penalised: int = 0  # faces whose nearest bone was rejected for a crossing
-    by_clear_line: int = 0  # faces beyond δ given to the nearest bone reached without crossing
+    by_clear_line: int = 0  # faces beyond δ given to the best in-domain bone within reach
+    by_fallback: int = 0  # faces beyond δ outside every domain: the domain fallback
     merged_islands: int = 0
     locked: int = 0
     beyond_reach: int = 0  # faces whose nearest in-domain bone was far beyond a nearer one
@@ -561,6 +562,7 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
         report.by_clear_line = int(clear.sum())
         rest = np.nonzero(~clear)[0]
         owner[beyond[rest]] = best_owner[rest]
+        report.by_fallback = len(rest)
         if len(rest) and fallback == "geodesic":
             say(0.6, "geodesic")
             geo = _geodesic_owner(vertices, tris, tri_face, beyond[rest], centroids, skeleton,
@@ -568,6 +570,7 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
             ok = (allowed[rest] == geo[:, None]).any(axis=1) & (geo >= 0)
             owner[beyond[rest]] = np.where(ok, geo, best_owner[rest])
             report.by_geodesic = int(ok.sum())
+            report.by_fallback -= report.by_geodesic
     if locked.any():
         owner[locked] = np.asarray(locked_owner)[locked]
 
