@@ -62,7 +62,7 @@ def on_depsgraph_update(scene, depsgraph):
         if obj.mode != "EDIT":
             parts = []
             if obj.name_full in edited:
-                parts.append("mesh")
+                parts += ["mesh", "settings"]
             arm = obj.simplex_deform.armature
             if arm is not None and arm.data.name_full in edited:
                 parts.append("rig")

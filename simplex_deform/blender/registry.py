@@ -51,8 +51,8 @@ def refresh(obj, parts=PARTS):
     """Drop obj's binding when any of `parts` of what it was bound from changed. Returns True
     when it was dropped (the next solve binds again)."""
     b = get(obj)
-    if b is None:
-        return False
+    if b is None or obj.mode == "EDIT":
+        return False  # edit-mode data is not the mesh's; leaving Edit Mode refreshes it
     mesh = obj.data
     changed = len(mesh.vertices) != b.n_vertices or len(mesh.polygons) != b.n_polygons
     for part in parts:

@@ -143,7 +143,7 @@ def bind(
         )
     say(0.05, "targets")
     t0 = time.perf_counter()
-    targets = _target_points(mesh, skeleton, settings)
+    targets = _target_points(mesh, skeleton, settings, pins[pin_drivers == PIN_FOLLOWS_BONE])
     report.drivers = targets.drivers.count
     report.orphan_vertices = len(targets.orphans)
     constrained = _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta,
@@ -233,7 +233,9 @@ class TargetPoints:
     orphans: np.ndarray  # vertices no valid triangle touches
 
 
-def _target_points(mesh, skeleton, settings):
+def _target_points(mesh, skeleton, settings, bone_pins=()):
+    """Target points, and which each vertex follows when constrained. A pin that follows its
+    bone follows that bone's own map (plain: no blend, no twist), not the face's target."""
     n, tris = len(mesh.vertices), mesh.triangles
     area = meshlib.triangle_areas(mesh.vertices, tris)
     centroids = mesh.vertices[tris].mean(axis=1)
@@ -250,8 +252,16 @@ def _target_points(mesh, skeleton, settings):
         nearest = cKDTree(centroids).query(mesh.vertices[orphans])[1]
         point_face = np.concatenate([point_face, nearest])
         points = np.concatenate([points, mesh.vertices[orphans]])
+    plain = np.zeros(len(points), bool)
+    bone_pins = np.asarray([v for v in bone_pins if follow[v] < CORNERS * len(tris)], np.int64)
+    if len(bone_pins):
+        face_of = follow[bone_pins] // CORNERS
+        follow[bone_pins] = len(points) + np.arange(len(bone_pins))
+        point_face = np.concatenate([point_face, face_of])
+        points = np.concatenate([points, mesh.vertices[bone_pins]])
+        plain = np.concatenate([plain, np.ones(len(bone_pins), bool)])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
-                            piece=mesh.triangle_piece)
+                            piece=mesh.triangle_piece, plain_points=plain)
     return TargetPoints(drivers, points, follow, orphans)
 
 

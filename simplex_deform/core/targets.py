@@ -176,10 +176,12 @@ def _driver_key(bone, neighbour, side, t, twist, jb):
     return (bone, neighbour, side, t, twist)
 
 
-def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None):
+def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None,
+                  plain_points=None):
     """Drivers for faces (owner per face, blend side from its centroid) and the weights of the
     given points (each belonging to face point_face[p], usually its simplex points). piece
-    (faces,) the connected piece of each face (face_parameters)."""
+    (faces,) the connected piece of each face (face_parameters); plain_points (P,) points that
+    follow their owner's plain map (a pin on its bone), whatever their face's target."""
     owner = np.asarray(owner, dtype=np.int64)
     p_owner = owner[point_face]
     t = np.ones(len(points))
@@ -199,11 +201,20 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
     keys = np.stack([owner, neighbour, side, twist], axis=1)
     groups, group_of_face = np.unique(keys, axis=0, return_inverse=True)
     group_of_point = group_of_face.reshape(-1)[point_face]
+    plain = np.zeros(len(points), bool) if plain_points is None else np.asarray(plain_points)
+    group_of_point = np.where(plain, -1, group_of_point)
     index = {}  # driver key -> driver number
     rows, cols, vals = [], [], []
     jb = settings.joint_blend
     by_group = np.argsort(group_of_point, kind="stable")
     bounds = np.searchsorted(group_of_point[by_group], np.arange(len(groups) + 1))
+    pinned = np.nonzero(plain)[0]  # each its owner's plain map
+    bones, which = np.unique(p_owner[pinned], return_inverse=True)
+    ids = np.array([index.setdefault((int(b), -1, SIDE_NONE, 1.0, 0), len(index))
+                    for b in bones], dtype=np.int64)
+    rows.append(pinned)
+    cols.append(ids[which] if len(ids) else np.zeros(0, np.int64))
+    vals.append(np.ones(len(pinned)))
     for g, (b, n, s, tw) in enumerate(groups):
         pts = by_group[bounds[g]:bounds[g + 1]]
         samples = _group_samples(s, bool(tw), jb, settings.levels)
