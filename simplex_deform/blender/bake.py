@@ -63,8 +63,11 @@ def bake_object(scene, obj, filepath=None, progress=None):
     cache.filepath = bpy.path.relpath(path) if bpy.data.filepath else path
     cache.time_mode = "FRAME"
     cache.play_mode = "SCENE"
-    cache.frame_start = frames[0]
+    # Mesh Cache reads sample `frame * frame_scale - frame_start` (its frame_start is in samples,
+    # not scene frames, and the PC2 header's start and rate are ignored in FRAME mode; measured),
+    # so sample k = (frame - start) / step plays on the frame it was solved for.
     cache.frame_scale = 1.0 / scene.frame_step
+    cache.frame_start = frames[0] / scene.frame_step
     cache.deform_mode = "OVERWRITE"
     cache.interpolation = "LINEAR"
     cache.forward_axis, cache.up_axis = "POS_Y", "POS_Z"

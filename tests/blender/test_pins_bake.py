@@ -236,3 +236,26 @@ def test_shape_key_offsets_ride_with_their_bone(empty_scene):
     # Rotated by the upper bone's 90° about X: +Z becomes -Y.
     assert np.allclose(offset, [0.0, -0.25, 0.0], atol=1e-4)
     assert np.abs((keyed - plain)[~top]).max() < 1e-6
+
+
+@pytest.mark.parametrize(("start", "end", "step"), [(5, 29, 3), (1, 30, 2), (2, 20, 1)])
+def test_bake_with_a_frame_step_plays_the_baked_frames(empty_scene, tmp_path, start, end, step):
+    """Issue 15 item 2: each baked frame plays back the pose solved for it."""
+    obj, arm = import_rig("RiggedSimple")
+    assert bind(obj, arm) == {"FINISHED"}
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end, scene.frame_step = start, end, step
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "step.blend"))
+    frames = range(start, end + 1, step)
+    live = {}
+    for f in frames:
+        scene.frame_set(f)
+        live[f] = evaluated_positions(obj)
+    activate(obj)
+    assert bpy.ops.simplex_deform.bake() == {"FINISHED"}
+    size = np.linalg.norm(np.ptp(rest_positions(obj), axis=0))
+    errors = {}
+    for f in frames:
+        scene.frame_set(f)
+        errors[f] = np.abs(evaluated_positions(obj) - live[f]).max() / size
+    assert max(errors.values()) < 1e-5, errors
