@@ -6,9 +6,9 @@ the command line is also registered as `blender -c simplex_deform ...` (Blender 
 
 import bpy
 
-from . import handlers, interface, operators, properties
+from . import fallback, handlers, interface, operators, properties
 
-_MODULES = (properties, operators, interface, handlers)
+_MODULES = (properties, operators, interface, handlers, fallback)
 _cli = []  # the handle of the registered command-line command
 
 

@@ -210,9 +210,13 @@ def solve(objects, depsgraph=None):
             t0 = time.perf_counter()
             frame = inputs.read_frame(obj, b, pose, depsgraph)
             digest = b"".join(frame.digest_parts())
+            when = output.scene_frame(depsgraph)
             if digest == b.last_inputs and output.has_positions(obj.data):
+                if not output.has_positions(obj.data, when):
+                    output.set_frame(obj.data, when)  # the same pose on another frame: ours
+                    written.append(obj)
                 continue
-            output.write_positions(obj.data, b.core.deform(frame))
+            output.write_positions(obj.data, b.core.deform(frame), when)
             b.last_inputs = digest
             written.append(obj)
             obj.simplex_deform.frame_ms = 1e3 * (time.perf_counter() - t0)

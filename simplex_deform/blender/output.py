@@ -1,5 +1,10 @@
 """The non-destructive output (DESIGN.md §2): a Geometry Nodes modifier that sets positions from
-a float32 point attribute written each frame. The rest positions are never touched."""
+a float32 point attribute written each frame. The rest positions are never touched.
+
+The positions carry the frame they were solved for, and the modifier sets them only on that frame
+(Scene Time); on any other frame it passes its input through. Where the extension is not running
+(fallback.py keeps the rig's Armature modifier on before this one in saved files) a file then
+plays Blender's own result instead of one frozen pose."""
 
 import bpy
 import numpy as np
@@ -8,32 +13,59 @@ from . import mesh_io
 
 POSITIONS = "simplex_deformed"  # POINT FLOAT_VECTOR attribute holding the solved positions
 MODIFIER = "Simplex Deform"
+FRAME = "simplex_deformed_frame"  # POINT FLOAT attribute: the frame the positions belong to
 NODE_GROUP = "Simplex Deform Output"
+GROUP_VERSION = 2  # 1: set positions on every frame; 2: only on the frame they were solved for
+_VERSION_KEY = "simplex_deform_version"
 
 
 def node_group():
-    """The shared node group: Set Position from the attribute where it exists."""
+    """The shared node group: Set Position from the attribute where it exists and was written
+    for the frame being evaluated. A group from an older version is rebuilt in place."""
     group = bpy.data.node_groups.get(NODE_GROUP)
     if group is not None and group.bl_idname == "GeometryNodeTree":
+        if group.get(_VERSION_KEY) != GROUP_VERSION:
+            _build(group)
         return group
     group = bpy.data.node_groups.new(NODE_GROUP, "GeometryNodeTree")
     group.is_modifier = True
     group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
     group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    _build(group)
+    return group
+
+
+def _build(group):
     nodes, links = group.nodes, group.links
+    nodes.clear()
     source = nodes.new("NodeGroupInput")
     sink = nodes.new("NodeGroupOutput")
     attribute = nodes.new("GeometryNodeInputNamedAttribute")
     attribute.data_type = "FLOAT_VECTOR"
     attribute.inputs["Name"].default_value = POSITIONS
+    stored = nodes.new("GeometryNodeInputNamedAttribute")
+    stored.data_type = "FLOAT"
+    stored.inputs["Name"].default_value = FRAME
+    time = nodes.new("GeometryNodeInputSceneTime")
+    same = nodes.new("FunctionNodeCompare")
+    same.data_type, same.operation = "FLOAT", "EQUAL"
+    same.inputs["Epsilon"].default_value = 1e-3  # both sides are float32 of the same frame
+    both = nodes.new("FunctionNodeBooleanMath")
+    both.operation = "AND"
     set_position = nodes.new("GeometryNodeSetPosition")
-    source.location, attribute.location = (-400, 0), (-400, -150)
+    source.location, attribute.location = (-600, 0), (-600, -150)
+    stored.location, time.location = (-800, -350), (-800, -500)
+    same.location, both.location = (-600, -400), (-400, -250)
     set_position.location, sink.location = (-150, 0), (100, 0)
     links.new(source.outputs[0], set_position.inputs["Geometry"])
     links.new(attribute.outputs["Attribute"], set_position.inputs["Position"])
-    links.new(attribute.outputs["Exists"], set_position.inputs["Selection"])
+    links.new(stored.outputs["Attribute"], same.inputs[0])  # A (float)
+    links.new(time.outputs["Frame"], same.inputs[1])  # B (float)
+    links.new(attribute.outputs["Exists"], both.inputs[0])
+    links.new(same.outputs["Result"], both.inputs[1])
+    links.new(both.outputs["Boolean"], set_position.inputs["Selection"])
     links.new(set_position.outputs["Geometry"], sink.inputs[0])
-    return group
+    group[_VERSION_KEY] = GROUP_VERSION
 
 
 def find_modifier(obj):
@@ -69,19 +101,47 @@ def remove_output(obj):
         bpy.data.node_groups.remove(group)
 
 
-def write_positions(mesh, positions):
-    """Write (n, 3) positions into the attribute, as float32 (DESIGN.md §2)."""
+def scene_frame(depsgraph=None):
+    """The frame (with its subframe) that `depsgraph`, else the context's scene, evaluates."""
+    scene = depsgraph.scene if depsgraph is not None else bpy.context.scene
+    return scene.frame_current + scene.frame_subframe
+
+
+def write_positions(mesh, positions, frame=None):
+    """Write (n, 3) positions into the attribute, as float32 (DESIGN.md §2), for `frame` (the
+    scene frame they were solved for; None: the context scene's current frame)."""
     attr = mesh_io.ensure_attribute(mesh, POSITIONS, "FLOAT_VECTOR", "POINT")
     attr.data.foreach_set("vector", np.ascontiguousarray(positions, dtype=np.float32).ravel())
+    set_frame(mesh, frame)
 
 
-def has_positions(mesh):
+def set_frame(mesh, frame=None):
+    """Mark the stored positions as belonging to `frame` (None: the current frame)."""
+    if frame is None:
+        frame = scene_frame()
+    attr = mesh_io.ensure_attribute(mesh, FRAME, "FLOAT", "POINT")
+    attr.data.foreach_set("value", np.full(len(mesh.vertices), frame, dtype=np.float32))
+
+
+def stored_frame(mesh):
+    """The frame the stored positions belong to, or None."""
+    attr = mesh.attributes.get(FRAME)
+    if attr is None or attr.domain != "POINT" or attr.data_type != "FLOAT" or not len(attr.data):
+        return None
+    return attr.data[0].value
+
+
+def has_positions(mesh, frame=None):
+    """Positions are stored for every vertex (and, given `frame`, belong to that frame)."""
     attr = mesh.attributes.get(POSITIONS)
-    return attr is not None and len(attr.data) == len(mesh.vertices)
+    if attr is None or len(attr.data) != len(mesh.vertices):
+        return False
+    return frame is None or stored_frame(mesh) == np.float32(frame)
 
 
 def clear_positions(mesh):
     """Show the rest mesh: remove the attribute (the node group then changes nothing)."""
-    attr = mesh.attributes.get(POSITIONS)
-    if attr is not None:
-        mesh.attributes.remove(attr)
+    for name in (POSITIONS, FRAME):
+        attr = mesh.attributes.get(name)
+        if attr is not None:
+            mesh.attributes.remove(attr)
