@@ -21,6 +21,10 @@ class SingularSystemError(SimplexDeformError):
     """The energy has no unique minimiser (nothing fixes the mesh's position)."""
 
 
+class SingularTransformError(SimplexDeformError, ValueError):
+    """An object's transform cannot be inverted (scaled to zero on an axis)."""
+
+
 # Raised by the Blender layer and the command line (one error module, DESIGN.md §2).
 
 

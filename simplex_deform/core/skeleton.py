@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, SingularTransformError
 from .rotations import axis_angle_matrix, minimal_rotation
 
 
@@ -160,9 +160,25 @@ def bone_depths(parents):
     return depth
 
 
+def check_invertible(matrix, what, fix="give it a non-zero scale on every axis"):
+    """Raise SingularTransformError unless the 4x4 affine `matrix` (of `what`, e.g. "the mesh
+    object") can be inverted: its 3x3 part must keep some volume (|det| against the product of
+    the column lengths, 1 for a rotation, 0 for a zero scale)."""
+    m = np.asarray(matrix, dtype=np.float64)
+    linear = m[:3, :3]
+    lengths = np.prod(np.linalg.norm(linear, axis=0))
+    det = abs(np.dot(linear[:, 0], np.cross(linear[:, 1], linear[:, 2])))
+    if not np.isfinite(m).all() or not det > 1e-12 * lengths or lengths == 0.0:
+        raise SingularTransformError(
+            f"{what} is scaled to zero on an axis (or flattened by its parent), so its space "
+            f"cannot be mapped to the others: {fix}")
+    return m
+
+
 def space_map(mesh_world, armature_world):
     """4x4 map from armature space to the mesh object's local space: W_mesh^-1 W_arm."""
-    return np.linalg.solve(np.asarray(mesh_world, float), np.asarray(armature_world, float))
+    return np.linalg.solve(check_invertible(mesh_world, "the mesh object"),
+                           check_invertible(armature_world, "the armature object"))
 
 
 def blender_transforms(pose_matrices, rest_matrices, armature_to_mesh):
@@ -265,6 +281,8 @@ def _leaf_length(b, heads, tails, direction, active, leaves, points, parents):
 def object_motion(mesh_world, target_rest_world, target_world):
     """A target object's motion since bind, as a map in the mesh's local space:
     W_mesh^-1 W_target W_target_rest^-1 W_mesh (a hook). Returns (3, 4)."""
-    w = np.asarray(mesh_world, dtype=np.float64)
-    motion = np.asarray(target_world, float) @ np.linalg.inv(np.asarray(target_rest_world, float))
+    w = check_invertible(mesh_world, "the mesh object")
+    rest = check_invertible(target_rest_world, "the pin object, as it was at bind",
+                            "give it a non-zero scale on every axis and bind again")
+    motion = np.asarray(target_world, float) @ np.linalg.inv(rest)
     return (np.linalg.solve(w, motion @ w))[:3, :]

@@ -120,3 +120,25 @@ def test_missing_rig_file_path_is_an_error(empty_scene, tmp_path):
     with pytest.raises(RuntimeError):
         bpy.ops.import_scene.gltf(filepath=str(tmp_path / "missing.glb"))
     assert import_rig  # the real rigs load (used above)
+
+
+@pytest.mark.parametrize("which", ["mesh", "armature"])
+def test_an_object_scaled_to_zero_says_so(empty_scene, which):
+    """Issue 15 item 6: no raw numpy message ("Singular matrix"): what is wrong, what to do."""
+    cyl, arm = cylinder_rig()
+    target = cyl if which == "mesh" else arm
+    target.scale = (1.0, 1.0, 0.0)
+    bpy.context.view_layer.update()
+    cyl.simplex_deform.armature = arm
+    _fails(cyl, f"{which} .* scaled to zero")
+    assert "Singular" not in cyl.simplex_deform.last_error
+    # Bound first, scaled afterwards: the frame reports it the same way.
+    target.scale = (1.0, 1.0, 1.0)
+    bpy.context.view_layer.update()
+    assert bind(cyl, arm) == {"FINISHED"}
+    target.scale = (1.0, 0.0, 1.0)
+    bpy.context.view_layer.update()
+    bpy.context.scene.frame_set(2)
+    message = cyl.simplex_deform.last_error
+    assert "scaled to zero" in message and "Singular" not in message, message
+    assert "non-zero scale" in message

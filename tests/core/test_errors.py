@@ -12,8 +12,9 @@ from simplex_deform.core.errors import (
     InvalidInputError,
     OwnershipError,
     SingularSystemError,
+    SingularTransformError,
 )
-from simplex_deform.core.skeleton import Skeleton, identity_transforms
+from simplex_deform.core.skeleton import Skeleton, identity_transforms, object_motion, space_map
 
 from helpers import joint_rotation
 
@@ -98,3 +99,17 @@ def test_ngons_are_triangulated_and_zero_area_faces_skipped():
     x = deformer.deform(pose)
     expected = v @ pose[0, :, :3].T
     assert np.abs(x - expected).max() < 1e-9
+
+
+def test_a_transform_scaled_to_zero_says_what_to_do():
+    """Issue 15 item 6: not numpy's "Singular matrix" but what is wrong and what to do."""
+    flat = np.diag([1.0, 0.0, 1.0, 1.0])
+    for mesh_world, armature_world, who in ((flat, np.eye(4), "mesh"),
+                                            (np.eye(4), flat, "armature")):
+        with pytest.raises(SingularTransformError, match=f"the {who} object is scaled to zero.*"
+                                                         "non-zero scale"):
+            space_map(mesh_world, armature_world)
+    with pytest.raises(SingularTransformError, match="pin object.*bind again"):
+        object_motion(np.eye(4), flat, np.eye(4))
+    tiny = np.diag([1e-4, 1e-4, 1e-4, 1.0])  # small but not flat: fine
+    assert np.allclose(space_map(tiny, np.eye(4)), np.diag([1e4, 1e4, 1e4, 1.0]))
