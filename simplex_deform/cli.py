@@ -3,6 +3,7 @@ command `blender -c simplex_deform` (bpy.utils.register_cli_command). Every fail
 on stderr and a non-zero exit code."""
 
 import argparse
+import math
 import os
 import sys
 
@@ -11,9 +12,37 @@ from .core.errors import CommandError, SimplexDeformError
 DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a checkout)
 
 
+# Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
+# checks they agree): the command line refuses a value outside instead of clamping it.
+RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5)}
+
+
+def in_range(name):
+    """An argparse type: a finite float within RANGES[name], else a usage error naming it."""
+    low, high = RANGES[name]
+    allowed = f"{low:g} to {high:g}" if high is not None else f"{low:g} or more"
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+        if not (math.isfinite(value) and value >= low and (high is None or value <= high)):
+            raise argparse.ArgumentTypeError(f"{text} is outside the allowed range, {allowed}")
+        return value
+
+    return parse
+
+
+class Parser(argparse.ArgumentParser):
+    """Usage errors are one line on stderr too (and exit code 2, argparse's)."""
+
+    def error(self, message):
+        self.exit(2, f"simplex_deform: error: {message} (see {self.prog} --help)\n")
+
+
 def parser():
-    p = argparse.ArgumentParser(prog="python -m simplex_deform",
-                                description="Simplex Deform, headless.")
+    p = Parser(prog="python -m simplex_deform", description="Simplex Deform, headless.")
     commands = p.add_subparsers(dest="command", required=True)
 
     demo = commands.add_parser("demo", help="build, bind and render the demo creature")
@@ -26,7 +55,8 @@ def parser():
                            "every mesh the armature deforms through an Armature modifier)")
     bind.add_argument("--armature", help="the armature (default: the only one)")
     bind.add_argument("--energy", choices=["anchor", "beta"], help="energy (default: anchor)")
-    bind.add_argument("--beta", type=float, help="β for the beta energy (default 1)")
+    bind.add_argument("--beta", type=in_range("beta"),
+                      help="β for the beta energy, 0 or more (default 1)")
     bind.add_argument("--pins", help="vertex group of pinned vertices")
     bind.add_argument("--pin-target", choices=["bone", "rest", "object"])
     bind.add_argument("--pin-object", help="object the pins follow (--pin-target object)")
@@ -36,7 +66,8 @@ def parser():
                            "geometry where a face has none)")
     bind.add_argument("--twist", action=argparse.BooleanOptionalAction, default=None,
                       help="twist spreading (default on)")
-    bind.add_argument("--joint-blend", type=float, help="joint blend band, 0..0.5 (default 0.5)")
+    bind.add_argument("--joint-blend", type=in_range("joint_blend"),
+                      help="joint blend band, 0 to 0.5 (default 0.5)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
     bake = commands.add_parser("bake", help="bake the bound meshes of a .blend to PC2 caches")

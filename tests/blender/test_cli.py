@@ -100,3 +100,14 @@ def test_the_blender_command_is_the_same_implementation(extension, capsys):
     assert blender_layer._cli  # registered as `blender -c simplex_deform`
     assert cli.blender_command(["render", "missing.blend", "--out", "x"]) == 1
     assert "no such file: missing.blend" in capsys.readouterr().err
+
+
+def test_the_command_line_ranges_are_the_settings_ranges(extension):
+    from importlib import import_module
+
+    cli = import_module(extension.__name__ + ".simplex_deform.cli")
+    settings = bpy.types.Object.bl_rna.properties["simplex_deform"].fixed_type.properties
+    for name, (low, high) in cli.RANGES.items():
+        prop = settings[name]
+        assert prop.hard_min == low, name
+        assert prop.hard_max == high if high is not None else prop.hard_max > 1e30, name
