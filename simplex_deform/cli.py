@@ -44,11 +44,16 @@ class Parser(argparse.ArgumentParser):
 def parser():
     p = Parser(prog="python -m simplex_deform", description="Simplex Deform, headless.")
     commands = p.add_subparsers(dest="command", required=True)
+    chatty = argparse.ArgumentParser(add_help=False)
+    chatty.add_argument("--verbose", action="store_true",
+                        help="also show Blender's own messages (importer, file, render, GPU)")
 
-    demo = commands.add_parser("demo", help="build, bind and render the demo creature")
+    demo = commands.add_parser("demo", parents=[chatty],
+                                  help="build, bind and render the demo creature")
     demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
 
-    bind = commands.add_parser("bind", help="import or open a file, bind, save a .blend")
+    bind = commands.add_parser("bind", parents=[chatty],
+                                  help="import or open a file, bind, save a .blend")
     bind.add_argument("input", help=".blend, .glb, .gltf or .fbx")
     bind.add_argument("--mesh", action="append", default=None,
                       help="a mesh to bind; repeat it or give a comma-separated list (default: "
@@ -70,14 +75,18 @@ def parser():
                       help="joint blend band, 0 to 0.5 (default 0.5)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
-    bake = commands.add_parser("bake", help="bake the bound meshes of a .blend to PC2 caches")
+    bake = commands.add_parser("bake", parents=[chatty],
+                                  help="bake the bound meshes of a .blend to PC2 caches")
     bake.add_argument("input", help="a .blend with bound meshes")
-    bake.add_argument("--frames", help="A:B (default: the scene's range)")
+    bake.add_argument("--frames", help="A:B (default: the range of the armatures' actions, "
+                                       "else the scene's range)")
     bake.add_argument("--pc2", help="the cache file (default: next to the .blend)")
 
-    render = commands.add_parser("render", help="render frames of a .blend to PNGs")
+    render = commands.add_parser("render", parents=[chatty],
+                                  help="render frames of a .blend to PNGs")
     render.add_argument("input", help="a .blend")
-    render.add_argument("--frames", help="A:B (default: the scene's range)")
+    render.add_argument("--frames", help="A:B (default: the range of the armatures' actions, "
+                                         "else the scene's range)")
     render.add_argument("--out", required=True, help="folder for frame_####.png")
     render.add_argument("--engine", choices=["workbench", "file"], default="workbench",
                         help="Workbench (default), or the engine saved in the file")
@@ -127,7 +136,7 @@ def _bind_settings(args):
             "ownership": upper(args.ownership)}
 
 
-def run(args, say=print):
+def run(args, say=None):
     if args.command == "bench":
         return run_bench(args)
     if args.command == "package":
@@ -135,6 +144,19 @@ def run(args, say=print):
 
         packaging.build(args.out, platforms=tuple(args.platform or packaging.PLATFORMS))
         return 0
+    if args.command == "bind":  # before any work: where the result goes
+        if os.path.splitext(args.out)[1].lower() != ".blend":
+            raise CommandError(f"--out must be a .blend file, got {args.out}")
+        folder = os.path.dirname(os.path.abspath(args.out))
+        if not os.path.isdir(folder):
+            raise CommandError(f"the folder {folder} does not exist (for --out {args.out})")
+    from .console import quiet
+
+    with quiet(enabled=not args.verbose and say is None) as (real_say, warn):
+        return _run_blender(args, say or real_say, warn)
+
+
+def _run_blender(args, say, warn):
     ensure_registered()
     from .blender import commands
 
@@ -143,8 +165,6 @@ def run(args, say=print):
 
         demo.run(args.out, say)
     elif args.command == "bind":
-        if os.path.splitext(args.out)[1].lower() != ".blend":
-            raise CommandError(f"--out must be a .blend file, got {args.out}")
         commands.load(args.input)
         armature = commands.find_armature(args.armature)
         names = [n.strip() for item in args.mesh or () for n in item.split(",") if n.strip()]
@@ -170,7 +190,7 @@ def run(args, say=print):
             raise CommandError(f"render needs a .blend file, got {args.input}")
         commands.load(args.input)
         engine = "WORKBENCH" if args.engine == "workbench" else "FILE"
-        paths = commands.render_file(args.frames, args.out, engine, say)
+        paths = commands.render_file(args.frames, args.out, engine, say, warn)
         say(f"wrote {len(paths)} frames to {os.path.abspath(args.out)}")
     return 0
 

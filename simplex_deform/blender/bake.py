@@ -86,3 +86,21 @@ def remove_bake(obj):
         obj.modifiers.remove(cache)
     obj.simplex_deform.baked = False
     obj.simplex_deform.bake_path = ""
+
+
+def baked_range(obj):
+    """(first, last) scene frame of obj's point cache, or None when it has none (or the file is
+    missing or not a PC2 written by bake_object)."""
+    cache = obj.modifiers.get(CACHE_MODIFIER)
+    if cache is None or cache.frame_scale <= 0:
+        return None
+    try:
+        with open(bpy.path.abspath(cache.filepath), "rb") as f:
+            header = np.frombuffer(f.read(PC2_HEADER.itemsize), dtype=PC2_HEADER)
+    except OSError:
+        return None
+    if len(header) != 1 or header["magic"][0] != PC2_MAGIC.rstrip(b"\0"):
+        return None
+    step = 1.0 / cache.frame_scale
+    first = cache.frame_start * step
+    return round(first), round(first + (int(header["samples"][0]) - 1) * step)

@@ -107,6 +107,22 @@ def parse_frames(text, scene):
     return a, b
 
 
+def shot_range(meshes, scene):
+    """The frames the bound meshes' armatures are animated over (the union of their actions'
+    ranges), else the scene's range: the default of render and bake."""
+    ranges = [animation_range(o.simplex_deform.armature, scene) for o in meshes
+              if o.simplex_deform.armature is not None]
+    if not ranges:
+        return scene.frame_start, scene.frame_end
+    return min(a for a, _ in ranges), max(b for _, b in ranges)
+
+
+def warn_to_stderr(text):
+    import sys
+
+    print(f"simplex_deform: warning: {text}", file=sys.stderr, flush=True)
+
+
 def bound_meshes():
     meshes = [o for o in bpy.context.scene.objects
               if o.type == "MESH" and o.simplex_deform.is_bound]
@@ -117,8 +133,9 @@ def bound_meshes():
 
 def bake_file(frames=None, pc2=None, say=print):
     scene = bpy.context.scene
-    scene.frame_start, scene.frame_end = parse_frames(frames, scene)
     meshes = bound_meshes()
+    scene.frame_start, scene.frame_end = (parse_frames(frames, scene) if frames
+                                          else shot_range(meshes, scene))
     if pc2 and len(meshes) > 1:
         raise CommandError("--pc2 names one file, but several meshes are bound")
     for obj in meshes:
@@ -127,15 +144,22 @@ def bake_file(frames=None, pc2=None, say=print):
         say(f"baked '{obj.name}': {count} frames to {path}")
 
 
-def render_file(frames, out_dir, engine="WORKBENCH", say=print):
+def render_file(frames, out_dir, engine="WORKBENCH", say=print, warn=warn_to_stderr):
     scene = bpy.context.scene
-    start, end = parse_frames(frames, scene)
     bound = bound_meshes()
+    start, end = parse_frames(frames, scene) if frames else shot_range(bound, scene)
+    for obj in bound:
+        baked = bake.baked_range(obj) if obj.simplex_deform.baked else None
+        if baked is not None and (start < baked[0] or end > baked[1]):
+            warn(f"'{obj.name}' is baked for frames {baked[0]}..{baked[1]} only: frames "
+                 f"outside show its first or last baked pose (bake again with --frames "
+                 f"{start}:{end})")
     os.makedirs(out_dir, exist_ok=True)
     if engine == "WORKBENCH":
         render.workbench(scene, resolution=(640, 480))
     if scene.camera is None:
-        render.frame_camera(scene, bound, direction=(0.6, 1.0, -0.35), margin=0.9)
+        render.frame_shot(scene, render.visible_meshes(scene), range(start, end + 1),
+                          direction=(0.6, 1.0, -0.35))
     scene.frame_start, scene.frame_end, scene.frame_step = start, end, 1
     scene.render.filepath = os.path.join(os.path.abspath(out_dir), "frame_")
     scene.render.image_settings.file_format = "PNG"

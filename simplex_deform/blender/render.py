@@ -33,6 +33,67 @@ def frame_camera(scene, objects, direction=(0.0, -1.0, 0.15), margin=1.15, lens=
     return cam
 
 
+def visible_meshes(scene):
+    """The mesh objects a render of `scene` shows (bound or not)."""
+    return [o for o in scene.objects if o.type == "MESH" and not o.hide_render]
+
+
+def _half_tangents(scene, camera_data):
+    """tan of the half field of view, horizontally and vertically, for the render's aspect
+    (sensor fit AUTO: the sensor width spans the longer side)."""
+    r = scene.render
+    width = r.resolution_x * r.pixel_aspect_x
+    height = r.resolution_y * r.pixel_aspect_y
+    wide = camera_data.sensor_width / (2.0 * camera_data.lens)
+    if camera_data.sensor_fit == "VERTICAL":
+        return wide * width / height, camera_data.sensor_height / (2.0 * camera_data.lens)
+    if camera_data.sensor_fit == "HORIZONTAL" or width >= height:
+        return wide, wide * height / width
+    return wide * width / height, wide
+
+
+def frame_shot(scene, objects, frames, direction=(0.0, -1.0, 0.15), margin=1.05, lens=50.0,
+               samples=16):
+    """A camera (created once per scene) along `direction` that keeps every corner of the
+    objects' evaluated bounds inside the picture on every frame of `frames` (up to `samples`
+    of them, evenly spread, first and last included), with `margin` to spare."""
+    frames = list(frames)
+    if len(frames) > samples:
+        frames = [frames[int(round(i))] for i in np.linspace(0, len(frames) - 1, samples)]
+    current = scene.frame_current
+    corners = []
+    for frame in frames:
+        scene.frame_set(frame)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for obj in objects:
+            ev = obj.evaluated_get(depsgraph)
+            world = np.array(ev.matrix_world, dtype=np.float64)
+            box = np.array([tuple(c) for c in ev.bound_box], dtype=np.float64)
+            corners.append(box @ world[:3, :3].T + world[:3, 3])
+    scene.frame_set(current)
+    cam = scene.objects.get("Simplex Camera")
+    if cam is None:
+        cam = bpy.data.objects.new("Simplex Camera", bpy.data.cameras.new("Simplex Camera"))
+        scene.collection.objects.link(cam)
+    cam.data.lens = lens
+    points = np.concatenate(corners) if corners else np.zeros((1, 3))
+    centre = (points.min(axis=0) + points.max(axis=0)) / 2
+    d = Vector(direction).normalized()
+    rotation = (-d).to_track_quat("Z", "Y")
+    basis = np.array(rotation.to_matrix(), dtype=np.float64)  # camera axes as columns
+    local = (points - centre) @ basis  # x right, y up, z towards the camera
+    tan_x, tan_y = (t / margin for t in _half_tangents(scene, cam.data))
+    distance = float(max(np.max(np.abs(local[:, 0]) / tan_x + local[:, 2]),
+                         np.max(np.abs(local[:, 1]) / tan_y + local[:, 2]), 1e-3))
+    cam.location = Vector(centre) - d * distance
+    cam.rotation_euler = rotation.to_euler()
+    reach = float(np.max(distance - local[:, 2]))
+    cam.data.clip_start = min(0.1, 0.01 * distance)
+    cam.data.clip_end = max(100.0, 2.0 * reach)
+    scene.camera = cam
+    return cam
+
+
 def workbench(scene, resolution=(480, 480), colour="MATERIAL"):
     scene.render.engine = "BLENDER_WORKBENCH"
     scene.render.resolution_x, scene.render.resolution_y = resolution

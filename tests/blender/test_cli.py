@@ -111,3 +111,28 @@ def test_the_command_line_ranges_are_the_settings_ranges(extension):
         prop = settings[name]
         assert prop.hard_min == low, name
         assert prop.hard_max == high if high is not None else prop.hard_max > 1e30, name
+
+
+def test_bind_checks_the_output_folder_before_any_work(tmp_path, extension):
+    """Issue 15 item 8: not after importing and binding everything."""
+    code, out, err = run("bind", DATA / "CesiumMan.glb", "--out", tmp_path / "missing" / "x.blend")
+    assert code == 1
+    assert "bound" not in out
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "missing does not exist" in lines[0], err
+
+
+def test_output_is_quiet_unless_verbose(tmp_path, extension):
+    """Issue 15 item 8: the command's own lines only; Blender's (importer INFO lines, operator
+    reports, file and render logs, EGL messages) with --verbose."""
+    blend = tmp_path / "simple.blend"
+    code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend)
+    assert code == 0, err
+    assert out.splitlines() == [out.splitlines()[0], f"saved {blend}"], out
+    assert out.startswith("bound '") and err == ""
+    code, out, err = run("render", blend, "--frames", "2:2", "--out", tmp_path / "frames")
+    assert code == 0, err
+    assert out.splitlines()[0].startswith("rendering frames 2..2") and len(out.splitlines()) == 2
+    assert err == "", err
+    code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend, "--verbose")
+    assert code == 0 and "INFO" in out + err and "Saved" in out + err
