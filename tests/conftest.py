@@ -1,5 +1,8 @@
 """Shared fixtures."""
 
+import os
+import sys
+
 import numpy as np
 import pytest
 
@@ -18,3 +21,20 @@ def two_bone_tube():
     skeleton = shapes.chain_skeleton(2)
     owner = shapes.nearest_bone_owner(vertices, triangles, skeleton)
     return vertices, triangles, skeleton, owner
+
+
+_exit_status = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _exit_status["code"] = int(exitstatus)
+
+
+def pytest_unconfigure(config):
+    """bpy 4.2 crashes (SIGSEGV) at interpreter exit once the extension was registered (see
+    simplex_deform/__main__.py): leave with pytest's own exit code after its summary."""
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and bpy.app.version < (4, 5, 0) and "code" in _exit_status:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_exit_status["code"])

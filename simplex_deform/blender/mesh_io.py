@@ -1,6 +1,10 @@
 """Reading mesh data into arrays and writing arrays back (DESIGN.md §2): no linear algebra."""
 
+import bmesh
 import numpy as np
+
+# Blender 4.2's bmesh cannot reach BOOLEAN layers: there the face flags are INT attributes.
+FLAG_TYPE = "BOOLEAN" if hasattr(bmesh.types.BMLayerAccessFace, "bool") else "INT"
 
 
 def vertex_positions(mesh):
@@ -73,18 +77,20 @@ def write_face_int(mesh, name, values):
 
 
 def read_face_bool(mesh, name):
-    """A FACE-domain BOOLEAN attribute as a bool array, or None when it does not exist."""
+    """A FACE-domain BOOLEAN (or, from Blender 4.2, INT) attribute as a bool array, or None
+    when it does not exist."""
     attr = mesh.attributes.get(name)
-    if attr is None or attr.domain != "FACE" or attr.data_type != "BOOLEAN":
+    if attr is None or attr.domain != "FACE" or attr.data_type not in ("BOOLEAN", "INT"):
         return None
-    out = np.zeros(len(mesh.polygons), dtype=bool)
+    out = np.zeros(len(mesh.polygons), dtype=bool if attr.data_type == "BOOLEAN" else np.int32)
     attr.data.foreach_get("value", out)
-    return out
+    return out.astype(bool)
 
 
 def write_face_bool(mesh, name, values):
-    attr = ensure_attribute(mesh, name, "BOOLEAN", "FACE")
-    attr.data.foreach_set("value", np.asarray(values, dtype=bool))
+    attr = ensure_attribute(mesh, name, FLAG_TYPE, "FACE")
+    attr.data.foreach_set("value", np.asarray(values, dtype=bool if FLAG_TYPE == "BOOLEAN"
+                                              else np.int32))
 
 
 def remove_attribute(mesh, name):

@@ -121,6 +121,7 @@ def set_frame(mesh, frame=None):
         frame = scene_frame()
     attr = mesh_io.ensure_attribute(mesh, FRAME, "FLOAT", "POINT")
     attr.data.foreach_set("value", np.full(len(mesh.vertices), frame, dtype=np.float32))
+    mesh.update_tag()  # Blender 4.2's foreach_set does not tag the mesh for re-evaluation
 
 
 def stored_frame(mesh):

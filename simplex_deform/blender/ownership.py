@@ -181,8 +181,10 @@ def assign_selected_faces(obj, bone_name, bm):
         obj.simplex_deform.bones.add().name = bone_name
     index = names.index(bone_name)
     layer = bm.faces.layers.int.get(OWNER) or bm.faces.layers.int.new(OWNER)
-    lock = bm.faces.layers.bool.get(LOCKED) or bm.faces.layers.bool.new(LOCKED)
-    owned = bm.faces.layers.bool.get(OWNED) or bm.faces.layers.bool.new(OWNED)
+    # Blender 4.2's bmesh has no bool layers: there these flags are INT layers (mesh_io).
+    kind = bm.faces.layers.bool if hasattr(bm.faces.layers, "bool") else bm.faces.layers.int
+    lock = kind.get(LOCKED) or kind.new(LOCKED)
+    owned = kind.get(OWNED) or kind.new(OWNED)
     count = 0
     for face in bm.faces:
         if face.select:

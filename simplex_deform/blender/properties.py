@@ -13,6 +13,12 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+# A file path that may be relative to the .blend ("//"): an option Blender 4.2 does not have
+# (there every path may be), detected by the property flag that comes with it.
+_BLEND_RELATIVE = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
+                   if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties
+                   else set())
+
 
 def _is_armature(_self, obj):
     return obj.type == "ARMATURE"
@@ -163,7 +169,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     disabled_modifiers: StringProperty(default="")
     baked: BoolProperty(default=False)  # a Mesh Cache modifier plays the baked result
     bake_path: StringProperty(name="Point Cache", subtype="FILE_PATH", default="",
-                              options={"PATH_SUPPORTS_BLEND_RELATIVE"})
+                              options=_BLEND_RELATIVE)
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
     pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind
 

@@ -58,4 +58,6 @@ result["backend"] = __import__(
     "bl_ext.user_default.simplex_deform.simplex_deform.blender.registry",
     fromlist=["registry"]).get(obj).deformer.report.backend
 result["cholespy"] = sys.modules["cholespy"].__file__ if "cholespy" in sys.modules else None
-print("RESULT " + json.dumps(result))
+print("RESULT " + json.dumps(result), flush=True)
+if bpy.app.version < (4, 5, 0):  # bpy 4.2 crashes at interpreter exit (simplex_deform.__main__)
+    os._exit(0)
