@@ -102,3 +102,21 @@ def test_a_saved_file_plays_the_armature_result_without_the_extension(empty_scen
         assert np.abs(played - expected).max() < 1e-5 * size, f
         moved = max(moved, np.abs(armature - result["armature"][0]).max())
     assert moved > 0.05 * size  # the rig does move over these frames
+
+
+def test_an_older_output_group_is_rebuilt_on_load(empty_scene, tmp_path):
+    obj, arm = import_rig("RiggedSimple")
+    name = obj.name
+    assert bind(obj, arm) == {"FINISHED"}
+    group = bpy.data.node_groups["Simplex Deform Output"]
+    group.nodes.remove(next(n for n in group.nodes if n.bl_idname == "GeometryNodeInputSceneTime"))
+    group["simplex_deform_version"] = 1
+    path = str(tmp_path / "old.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    group = bpy.data.node_groups["Simplex Deform Output"]
+    assert group["simplex_deform_version"] == 2
+    assert any(n.bl_idname == "GeometryNodeInputSceneTime" for n in group.nodes)
+    obj = bpy.data.objects[name]
+    bpy.context.scene.frame_set(12)
+    assert np.abs(evaluated_positions(obj) - rest_positions(obj)).max() > 0.05
