@@ -5,6 +5,7 @@ since much of it is written by C code."""
 
 import contextlib
 import ctypes
+import io
 import os
 import sys
 import tempfile
@@ -19,6 +20,18 @@ def _flush_all():
         pass
 
 
+def _writer(stream, fd, saved_fd, prefix):
+    """Print to `stream` as it was: through the saved copy of `fd` when the stream writes to
+    `fd` (the terminal, a pipe), else to the stream itself (pytest's capture, a StringIO)."""
+    try:
+        backed = stream.fileno() == fd
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        backed = False
+    if backed:
+        return lambda text: os.write(saved_fd, f"{prefix}{text}\n".encode())
+    return lambda text: print(f"{prefix}{text}", file=stream, flush=True)
+
+
 @contextlib.contextmanager
 def quiet(enabled=True):
     """Yields (say, warn): print a line to the real stdout, or a warning to the real stderr."""
@@ -27,12 +40,8 @@ def quiet(enabled=True):
         return
     _flush_all()
     saved_out, saved_err = os.dup(1), os.dup(2)
-
-    def say(text):
-        os.write(saved_out, f"{text}\n".encode())
-
-    def warn(text):
-        os.write(saved_err, f"simplex_deform: warning: {text}\n".encode())
+    say = _writer(sys.stdout, 1, saved_out, "")
+    warn = _writer(sys.stderr, 2, saved_err, "simplex_deform: warning: ")
 
     with tempfile.TemporaryFile() as sink:
         os.dup2(sink.fileno(), 1)

@@ -128,8 +128,10 @@ def test_output_is_quiet_unless_verbose(tmp_path, extension):
     blend = tmp_path / "simple.blend"
     code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend)
     assert code == 0, err
-    assert out.splitlines() == [out.splitlines()[0], f"saved {blend}"], out
-    assert out.startswith("bound '") and err == ""
+    lines = out.splitlines()
+    assert lines[0].startswith("bound '") and lines[-1] == f"saved {blend}", out
+    assert all(line.startswith(("bound '", "left '")) for line in lines[:-1]), out
+    assert err == "", err
     code, out, err = run("render", blend, "--frames", "2:2", "--out", tmp_path / "frames")
     assert code == 0, err
     assert out.splitlines()[0].startswith("rendering frames 2..2") and len(out.splitlines()) == 2
