@@ -153,9 +153,11 @@ def test_robot_expressive_binds_its_hands_and_leaves_its_rigid_parts(empty_scene
     refs = _references(meshes, arm)
     activate(meshes[0])
     assert bpy.ops.simplex_deform.bind_rig() == {"FINISHED"}
+    # Blender 4.2's glTF importer names the action per object ("Dance_RobotArmature").
+    clip = bpy.data.actions.get(action) or bpy.data.actions[f"{action}_{arm.name}"]
     for rig in (arm, bpy.data.objects[arm.name + ".blender"]):
-        rig.animation_data.action = bpy.data.actions[action]
-    start, end = bpy.data.actions[action].frame_range
+        rig.animation_data.action = clip
+    start, end = clip.frame_range
     parented = [o for o in bpy.data.objects if o.name in reasons and o.parent_type == "BONE"]
     worst = _check_frames(bpy.context.scene, arm, meshes, refs,
                           np.linspace(start, end, 8).astype(int), {}, parented=parented)
