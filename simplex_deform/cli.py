@@ -3,6 +3,7 @@ command `blender -c simplex_deform` (bpy.utils.register_cli_command). Every fail
 on stderr and a non-zero exit code."""
 
 import argparse
+import math
 import os
 import sys
 
@@ -11,22 +12,56 @@ from .core.errors import CommandError, SimplexDeformError
 DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a checkout)
 
 
-def parser():
-    p = argparse.ArgumentParser(prog="python -m simplex_deform",
-                                description="Simplex Deform, headless.")
-    commands = p.add_subparsers(dest="command", required=True)
+# Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
+# checks they agree): the command line refuses a value outside instead of clamping it.
+RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5)}
 
-    demo = commands.add_parser("demo", help="build, bind and render the demo creature")
+
+def in_range(name):
+    """An argparse type: a finite float within RANGES[name], else a usage error naming it."""
+    low, high = RANGES[name]
+    allowed = f"{low:g} to {high:g}" if high is not None else f"{low:g} or more"
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+        if not (math.isfinite(value) and value >= low and (high is None or value <= high)):
+            raise argparse.ArgumentTypeError(f"{text} is outside the allowed range, {allowed}")
+        return value
+
+    return parse
+
+
+class Parser(argparse.ArgumentParser):
+    """Usage errors are one line on stderr too (and exit code 2, argparse's)."""
+
+    def error(self, message):
+        self.exit(2, f"simplex_deform: error: {message} (see {self.prog} --help)\n")
+
+
+def parser():
+    p = Parser(prog="python -m simplex_deform", description="Simplex Deform, headless.")
+    commands = p.add_subparsers(dest="command", required=True)
+    chatty = argparse.ArgumentParser(add_help=False)
+    chatty.add_argument("--verbose", action="store_true",
+                        help="also show Blender's own messages (importer, file, render, GPU)")
+
+    demo = commands.add_parser("demo", parents=[chatty],
+                                  help="build, bind and render the demo creature")
     demo.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
 
-    bind = commands.add_parser("bind", help="import or open a file, bind, save a .blend")
+    bind = commands.add_parser("bind", parents=[chatty],
+                                  help="import or open a file, bind, save a .blend")
     bind.add_argument("input", help=".blend, .glb, .gltf or .fbx")
     bind.add_argument("--mesh", action="append", default=None,
                       help="a mesh to bind; repeat it or give a comma-separated list (default: "
                            "every mesh the armature deforms through an Armature modifier)")
     bind.add_argument("--armature", help="the armature (default: the only one)")
     bind.add_argument("--energy", choices=["anchor", "beta"], help="energy (default: anchor)")
-    bind.add_argument("--beta", type=float, help="β for the beta energy (default 1)")
+    bind.add_argument("--beta", type=in_range("beta"),
+                      help="β for the beta energy, 0 or more (default 1)")
     bind.add_argument("--pins", help="vertex group of pinned vertices")
     bind.add_argument("--pin-target", choices=["bone", "rest", "object"])
     bind.add_argument("--pin-object", help="object the pins follow (--pin-target object)")
@@ -36,17 +71,22 @@ def parser():
                            "geometry where a face has none)")
     bind.add_argument("--twist", action=argparse.BooleanOptionalAction, default=None,
                       help="twist spreading (default on)")
-    bind.add_argument("--joint-blend", type=float, help="joint blend band, 0..0.5 (default 0.5)")
+    bind.add_argument("--joint-blend", type=in_range("joint_blend"),
+                      help="joint blend band, 0 to 0.5 (default 0.5)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
-    bake = commands.add_parser("bake", help="bake the bound meshes of a .blend to PC2 caches")
+    bake = commands.add_parser("bake", parents=[chatty],
+                                  help="bake the bound meshes of a .blend to PC2 caches")
     bake.add_argument("input", help="a .blend with bound meshes")
-    bake.add_argument("--frames", help="A:B (default: the scene's range)")
+    bake.add_argument("--frames", help="A:B (default: the range of the armatures' actions, "
+                                       "else the scene's range)")
     bake.add_argument("--pc2", help="the cache file (default: next to the .blend)")
 
-    render = commands.add_parser("render", help="render frames of a .blend to PNGs")
+    render = commands.add_parser("render", parents=[chatty],
+                                  help="render frames of a .blend to PNGs")
     render.add_argument("input", help="a .blend")
-    render.add_argument("--frames", help="A:B (default: the scene's range)")
+    render.add_argument("--frames", help="A:B (default: the range of the armatures' actions, "
+                                         "else the scene's range)")
     render.add_argument("--out", required=True, help="folder for frame_####.png")
     render.add_argument("--engine", choices=["workbench", "file"], default="workbench",
                         help="Workbench (default), or the engine saved in the file")
@@ -96,7 +136,7 @@ def _bind_settings(args):
             "ownership": upper(args.ownership)}
 
 
-def run(args, say=print):
+def run(args, say=None):
     if args.command == "bench":
         return run_bench(args)
     if args.command == "package":
@@ -104,6 +144,19 @@ def run(args, say=print):
 
         packaging.build(args.out, platforms=tuple(args.platform or packaging.PLATFORMS))
         return 0
+    if args.command == "bind":  # before any work: where the result goes
+        if os.path.splitext(args.out)[1].lower() != ".blend":
+            raise CommandError(f"--out must be a .blend file, got {args.out}")
+        folder = os.path.dirname(os.path.abspath(args.out))
+        if not os.path.isdir(folder):
+            raise CommandError(f"the folder {folder} does not exist (for --out {args.out})")
+    from .console import quiet
+
+    with quiet(enabled=not args.verbose and say is None) as (real_say, warn):
+        return _run_blender(args, say or real_say, warn)
+
+
+def _run_blender(args, say, warn):
     ensure_registered()
     from .blender import commands
 
@@ -112,8 +165,6 @@ def run(args, say=print):
 
         demo.run(args.out, say)
     elif args.command == "bind":
-        if os.path.splitext(args.out)[1].lower() != ".blend":
-            raise CommandError(f"--out must be a .blend file, got {args.out}")
         commands.load(args.input)
         armature = commands.find_armature(args.armature)
         names = [n.strip() for item in args.mesh or () for n in item.split(",") if n.strip()]
@@ -139,7 +190,7 @@ def run(args, say=print):
             raise CommandError(f"render needs a .blend file, got {args.input}")
         commands.load(args.input)
         engine = "WORKBENCH" if args.engine == "workbench" else "FILE"
-        paths = commands.render_file(args.frames, args.out, engine, say)
+        paths = commands.render_file(args.frames, args.out, engine, say, warn)
         say(f"wrote {len(paths)} frames to {os.path.abspath(args.out)}")
     return 0
 

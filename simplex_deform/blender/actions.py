@@ -247,6 +247,7 @@ def solve(objects, depsgraph=None):
                 report_failure(obj, error)
             continue
         todo, frames, digests = [], [], []
+        when = output.scene_frame(depsgraph)
         for obj, b in members:
             try:
                 frame = inputs.read_frame(obj, b, pose, depsgraph)
@@ -255,18 +256,21 @@ def solve(objects, depsgraph=None):
                 continue
             digest = b"".join(frame.digest_parts())
             if digest == b.last_inputs and output.has_positions(obj.data):
+                if not output.has_positions(obj.data, when):
+                    output.set_frame(obj.data, when)  # the same pose on another frame: ours
+                    written.append(obj)
                 continue
             todo.append((obj, b))
             frames.append(frame)
-            digests.append(digest)
+            digests.append((digest, when))
         try:
             positions = deform_all([b.core for _, b in todo], frames)
         except SimplexDeformError as error:
             for obj, _ in todo:
                 report_failure(obj, error)
             continue
-        for (obj, b), x, digest in zip(todo, positions, digests, strict=True):
-            output.write_positions(obj.data, x)
+        for (obj, b), x, (digest, when) in zip(todo, positions, digests, strict=True):
+            output.write_positions(obj.data, x, when)
             b.last_inputs = digest
             written.append(obj)
             if obj.simplex_deform.last_error:

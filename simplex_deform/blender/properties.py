@@ -13,6 +13,12 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+# A file path that may be relative to the .blend ("//"): an option Blender 4.2 does not have
+# (there every path may be), detected by the property flag that comes with it.
+_BLEND_RELATIVE = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
+                   if "is_path_supports_blend_relative" in bpy.types.Property.bl_rna.properties
+                   else set())
+
 
 def _is_armature(_self, obj):
     return obj.type == "ARMATURE"
@@ -166,7 +172,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     # exactly the bound result (DESIGN.md §1.5), so it stays on and nothing is solved.
     rig_exact: BoolProperty(default=False)
     bake_path: StringProperty(name="Point Cache", subtype="FILE_PATH", default="",
-                              options={"PATH_SUPPORTS_BLEND_RELATIVE"})
+                              options=_BLEND_RELATIVE)
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
     pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind
 

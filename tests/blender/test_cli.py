@@ -100,3 +100,41 @@ def test_the_blender_command_is_the_same_implementation(extension, capsys):
     assert blender_layer._cli  # registered as `blender -c simplex_deform`
     assert cli.blender_command(["render", "missing.blend", "--out", "x"]) == 1
     assert "no such file: missing.blend" in capsys.readouterr().err
+
+
+def test_the_command_line_ranges_are_the_settings_ranges(extension):
+    from importlib import import_module
+
+    cli = import_module(extension.__name__ + ".simplex_deform.cli")
+    settings = bpy.types.Object.bl_rna.properties["simplex_deform"].fixed_type.properties
+    for name, (low, high) in cli.RANGES.items():
+        prop = settings[name]
+        assert prop.hard_min == low, name
+        assert prop.hard_max == high if high is not None else prop.hard_max > 1e30, name
+
+
+def test_bind_checks_the_output_folder_before_any_work(tmp_path, extension):
+    """Issue 15 item 8: not after importing and binding everything."""
+    code, out, err = run("bind", DATA / "CesiumMan.glb", "--out", tmp_path / "missing" / "x.blend")
+    assert code == 1
+    assert "bound" not in out
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "missing does not exist" in lines[0], err
+
+
+def test_output_is_quiet_unless_verbose(tmp_path, extension):
+    """Issue 15 item 8: the command's own lines only; Blender's (importer INFO lines, operator
+    reports, file and render logs, EGL messages) with --verbose."""
+    blend = tmp_path / "simple.blend"
+    code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith("bound '") and lines[-1] == f"saved {blend}", out
+    assert all(line.startswith(("bound '", "left '")) for line in lines[:-1]), out
+    assert err == "", err
+    code, out, err = run("render", blend, "--frames", "2:2", "--out", tmp_path / "frames")
+    assert code == 0, err
+    assert out.splitlines()[0].startswith("rendering frames 2..2") and len(out.splitlines()) == 2
+    assert err == "", err
+    code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend, "--verbose")
+    assert code == 0 and "INFO" in out + err and "Saved" in out + err
