@@ -136,6 +136,10 @@ def bake_file(frames=None, pc2=None, say=print):
     meshes = bound_meshes()
     scene.frame_start, scene.frame_end = (parse_frames(frames, scene) if frames
                                           else shot_range(meshes, scene))
+    exact = [o for o in meshes if o.simplex_deform.rig_exact]
+    meshes = [o for o in meshes if not o.simplex_deform.rig_exact]
+    for obj in exact:
+        say(f"'{obj.name}' moves with Blender's own Armature modifier: nothing to bake")
     if pc2 and len(meshes) > 1:
         raise CommandError("--pc2 names one file, but several meshes are bound")
     for obj in meshes:

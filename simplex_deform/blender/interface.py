@@ -66,6 +66,9 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
             box.label(text=f"Bound: {s.status_faces} faces, {s.status_bones} bones",
                       icon="CHECKMARK")
             box.label(text=f"Bind {s.bind_seconds:.2f} s, frame {s.frame_ms:.1f} ms")
+            if s.rig_exact:
+                box.label(text="Every piece moves with one bone: Blender's Armature "
+                               "modifier does it", icon="INFO")
         else:
             box.label(text="Not bound")
         if s.baked:

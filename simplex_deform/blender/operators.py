@@ -323,7 +323,8 @@ class SIMPLEX_OT_bake(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         obj = _mesh_object(context)
-        return obj is not None and obj.simplex_deform.is_bound and obj.mode != "EDIT"
+        return (obj is not None and obj.simplex_deform.is_bound and obj.mode != "EDIT"
+                and not obj.simplex_deform.rig_exact)  # Blender's own modifier renders it
 
     def execute(self, context):
         from . import bake

@@ -162,3 +162,33 @@ def test_robot_expressive_binds_its_hands_and_leaves_its_rigid_parts(empty_scene
     worst = _check_frames(bpy.context.scene, arm, meshes, refs,
                           np.linspace(start, end, 8).astype(int), {}, parented=parented)
     print(f"RobotExpressive {action}: pieces' median {worst[1]:.4f}")
+
+
+def test_a_mesh_of_rigid_parts_keeps_blenders_own_modifier(empty_scene, extension, tmp_path):
+    from simplex_deform.bench import characters as procedural
+
+    arm = procedural.build_parts_robot(parts=6, bones=4)
+    parts = [o for o in bpy.data.objects if o.type == "MESH"]
+    refs = _references(parts, arm)
+    activate(arm)
+    assert bpy.ops.simplex_deform.bind_rig() == {"FINISHED"}
+    for obj in parts:
+        s = obj.simplex_deform
+        assert s.is_bound and s.rig_exact
+        assert all(m.show_viewport for m in obj.modifiers if m.type == "ARMATURE")
+        assert not any(m.type == "NODES" for m in obj.modifiers)
+    bpy.context.scene.frame_set(10)
+    for obj in parts:
+        assert np.array_equal(evaluated_positions(obj), evaluated_positions(refs[obj.name]))
+    # A weight on a second bone: the rig's blend is not one bone's map, so we solve instead.
+    first = parts[0]
+    other = next(b.name for b in arm.data.bones if b.name not in first.vertex_groups)
+    first.vertex_groups.new(name=other).add([0], 0.5, "REPLACE")
+    activate(first)
+    assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+    assert not first.simplex_deform.rig_exact
+    assert any(m.type == "NODES" for m in first.modifiers)
+    cli = importlib.import_module(extension.__name__ + ".simplex_deform.cli")
+    path = str(tmp_path / "parts.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    assert cli.main(["bake", path, "--frames", "1:3"]) == 0
