@@ -42,6 +42,23 @@ def counting(monkeypatch, module, name):
     return calls
 
 
+def pin_in_edit_mode(obj, predicate, pin=True):
+    """Select the vertices whose rest position satisfies `predicate`, then Pin / Unpin."""
+    activate(obj)
+    rest = rest_positions(obj)
+    chosen = np.nonzero(predicate(rest))[0]
+    bpy.ops.object.mode_set(mode="EDIT")
+    bm = bmesh.from_edit_mesh(obj.data)
+    for v in bm.verts:
+        v.select = v.index in set(chosen.tolist())
+    bm.select_flush_mode()
+    bmesh.update_edit_mesh(obj.data)
+    result = bpy.ops.simplex_deform.pin() if pin else bpy.ops.simplex_deform.unpin()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    assert result == {"FINISHED"}
+    return chosen
+
+
 def activate(obj):
     for o in bpy.context.view_layer.objects:
         o.select_set(False)

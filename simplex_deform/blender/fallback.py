@@ -11,6 +11,7 @@ import bpy
 from bpy.app.handlers import persistent
 
 from . import output
+from .handlers import remove_handler
 
 
 def disabled_armatures(obj):
@@ -79,23 +80,15 @@ if hasattr(bpy.app.handlers, "save_post_fail"):  # Blender 4.2+: a failed save
     HANDLERS.append(("save_post_fail", on_save_post))
 
 
-def _remove(name, function):
-    handlers = getattr(bpy.app.handlers, name)
-    for h in [h for h in handlers if getattr(h, "__name__", "") == function.__name__
-              and getattr(h, "__module__", "") == function.__module__]:
-        handlers.remove(h)
-    return handlers
-
-
 def register():
     for name, function in HANDLERS:
-        _remove(name, function).append(function)
+        remove_handler(name, function).append(function)
     for obj in _bound(_objects()):  # enabled with a file open
         take_over(obj)
 
 
 def unregister():
     for name, function in HANDLERS:
-        _remove(name, function)
+        remove_handler(name, function)
     for obj in _bound(_objects()):  # the extension stops: the rig's own result from now on
         fall_back(obj)

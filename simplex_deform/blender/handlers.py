@@ -127,7 +127,7 @@ HANDLERS = (
 )
 
 
-def _remove(name, function):
+def remove_handler(name, function):
     """Drop every version of `function` from a handler list (reload-safe: a reloaded module's
     function is a different object with the same name and module)."""
     handlers = getattr(bpy.app.handlers, name)
@@ -139,10 +139,10 @@ def _remove(name, function):
 
 def register():
     for name, function in HANDLERS:
-        _remove(name, function).append(function)
+        remove_handler(name, function).append(function)
 
 
 def unregister():
     for name, function in HANDLERS:
-        _remove(name, function)
+        remove_handler(name, function)
     registry.clear()

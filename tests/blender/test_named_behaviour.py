@@ -4,18 +4,17 @@ would not put on their bone, and the command line's bake writes the live poses."
 
 import importlib
 
-import bmesh
 import bpy
 import numpy as np
 import pytest
 
 from blender_helpers import (
     DATA,
-    activate,
     bind,
     blender_bone_maps,
     cylinder_rig,
     evaluated_positions,
+    pin_in_edit_mode,
     rest_positions,
 )
 
@@ -44,21 +43,6 @@ def test_a_180_degree_twist_keeps_the_joint_ring_only_with_twist_spreading(empty
         assert radius < 0.5  # the candy wrapper spreading avoids
 
 
-def _pin_ring(cyl, low=1.55, high=1.65):
-    activate(cyl)
-    rest = rest_positions(cyl)
-    chosen = np.nonzero((rest[:, 2] > low) & (rest[:, 2] < high))[0]
-    bpy.ops.object.mode_set(mode="EDIT")
-    bm = bmesh.from_edit_mesh(cyl.data)
-    for v in bm.verts:
-        v.select = v.index in set(chosen.tolist())
-    bm.select_flush_mode()
-    bmesh.update_edit_mesh(cyl.data)
-    assert bpy.ops.simplex_deform.pin() == {"FINISHED"}
-    bpy.ops.object.mode_set(mode="OBJECT")
-    return chosen
-
-
 def test_bone_pins_hold_vertices_the_solve_alone_moves_off_their_bone(empty_scene):
     cyl, arm = cylinder_rig()
     cyl.simplex_deform.pin_target = "BONE"
@@ -75,7 +59,7 @@ def test_bone_pins_hold_vertices_the_solve_alone_moves_off_their_bone(empty_scen
         return np.abs(evaluated_positions(cyl)[ring] - (rest[ring] @ m[:, :3].T + m[:, 3])).max()
 
     without = off_bone()
-    pinned = _pin_ring(cyl, 1.15, 1.25)
+    pinned = pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.15) & (p[:, 2] < 1.25))
     assert np.array_equal(np.sort(pinned), ring)
     with_pins = off_bone()
     assert without > 1e-2 and with_pins < 1e-5, (without, with_pins)

@@ -3,7 +3,6 @@
 import importlib
 
 import addon_utils
-import bmesh
 import bpy
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from blender_helpers import (
     cylinder_rig,
     evaluated_positions,
     import_rig,
+    pin_in_edit_mode,
     rest_positions,
     snapshot,
     undo,
@@ -37,23 +37,6 @@ def _bend(arm, degrees):
     bpy.context.view_layer.update()
 
 
-def _pin_in_edit_mode(obj, predicate, pin=True):
-    """Select the vertices whose rest position satisfies `predicate`, then Pin / Unpin."""
-    activate(obj)
-    rest = rest_positions(obj)
-    chosen = np.nonzero(predicate(rest))[0]
-    bpy.ops.object.mode_set(mode="EDIT")
-    bm = bmesh.from_edit_mesh(obj.data)
-    for v in bm.verts:
-        v.select = v.index in set(chosen.tolist())
-    bm.select_flush_mode()
-    bmesh.update_edit_mesh(obj.data)
-    result = bpy.ops.simplex_deform.pin() if pin else bpy.ops.simplex_deform.unpin()
-    bpy.ops.object.mode_set(mode="OBJECT")
-    assert result == {"FINISHED"}
-    return chosen
-
-
 @pytest.mark.parametrize("target", ["BONE", "REST", "OBJECT"])
 def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extension, target,
                                                              monkeypatch):
@@ -66,7 +49,7 @@ def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extens
     assert bind(cyl, arm) == {"FINISHED"}
     state = _state(extension)
     binds = counting(monkeypatch, _core_deformer(extension), "bind")
-    pinned = _pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.55) & (p[:, 2] < 1.65))
+    pinned = pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.55) & (p[:, 2] < 1.65))
     rest = rest_positions(cyl)
     bpy.context.view_layer.update()
     assert len(binds) == 1  # pinning re-factorised once
@@ -86,7 +69,7 @@ def test_pinned_vertices_sit_at_their_targets_on_every_frame(empty_scene, extens
             expected = rest[pinned] @ m[:3, :3].T + m[:3, 3]
         assert np.abs(x - expected).max() < 1e-5
     assert len(binds) == 1  # frames only re-solve
-    _pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.55) & (p[:, 2] < 1.65), pin=False)
+    pin_in_edit_mode(cyl, lambda p: (p[:, 2] > 1.55) & (p[:, 2] < 1.65), pin=False)
     bpy.context.view_layer.update()
     assert len(binds) == 2
     assert len(state.get(cyl).deformer.fixed) <= 1  # only the anchor is left
@@ -134,11 +117,11 @@ def test_control_vertex_mode_two_hooks_bend_a_bar(empty_scene):
         bpy.context.scene.collection.objects.link(hook)
     s = bar.simplex_deform
     s.pin_group, s.pin_target, s.pin_object = "left", "OBJECT", left
-    _pin_in_edit_mode(bar, lambda p: p[:, 0] < -1.95)
+    pin_in_edit_mode(bar, lambda p: p[:, 0] < -1.95)
     s.pin_group = "right"
     hook = s.hooks.add()
     hook.group, hook.object = "left", left
-    _pin_in_edit_mode(bar, lambda p: p[:, 0] > 1.95)
+    pin_in_edit_mode(bar, lambda p: p[:, 0] > 1.95)
     s.pin_object = right
     assert bar.simplex_deform.armature is None
     assert bind(bar) == {"FINISHED"}
