@@ -1,4 +1,7 @@
-"""Procedural meshes and skeletons for tests and benchmarks: a capped tube and a flat grid."""
+"""Procedural meshes and skeletons for tests and benchmarks: a capped tube, a flat grid and a
+rigged quadruped."""
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -71,3 +74,187 @@ def nearest_bone_owner(vertices, triangles, skeleton):
     c = vertices[triangles].mean(axis=1)
     dist = [segment_distance(c, h, t) for h, t in zip(skeleton.heads, skeleton.tails, strict=True)]
     return np.argmin(np.stack(dist, axis=1), axis=1)
+
+
+def surface_nets(sdf, lo, hi, cell):
+    """A closed triangle mesh of the zero level set of `sdf` (vectorised callable on (k, 3)
+    points, negative inside) over the box [lo, hi] (naive surface nets: one vertex per cell the
+    surface crosses, at the mean of its edge crossings; two triangles per crossed grid edge)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    shape = np.ceil((hi - lo) / cell).astype(int) + 1
+    axes = [lo[k] + cell * np.arange(shape[k]) for k in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    f = sdf(grid.reshape(-1, 3)).reshape(shape)
+    inside = f < 0
+    cells = shape - 1
+    corner_offsets = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    edges = [(a, b) for a in range(8) for b in range(a + 1, 8)
+             if np.abs(corner_offsets[a] - corner_offsets[b]).sum() == 1]
+    acc = np.zeros(tuple(cells) + (3,))
+    cnt = np.zeros(tuple(cells))
+    idx = np.indices(cells).reshape(3, -1).T
+    for a, b in edges:
+        ia, ib = idx + corner_offsets[a], idx + corner_offsets[b]
+        fa, fb = f[tuple(ia.T)], f[tuple(ib.T)]
+        cross = (fa < 0) != (fb < 0)
+        s = fa[cross] / (fa[cross] - fb[cross])
+        pa = lo + cell * ia[cross]
+        pb = lo + cell * ib[cross]
+        c = tuple(idx[cross].T)
+        np.add.at(acc, c, pa + s[:, None] * (pb - pa))
+        np.add.at(cnt, c, 1)
+    active = cnt > 0
+    vid = np.full(tuple(cells), -1, dtype=np.int64)
+    vid[active] = np.arange(int(active.sum()))
+    vertices = acc[active] / cnt[active][:, None]
+    quads = []
+    for axis in range(3):  # grid edges along `axis` whose ends differ in sign
+        o1, o2 = [k for k in range(3) if k != axis]
+        sl = [slice(0, shape[k]) for k in range(3)]
+        sl[axis] = slice(0, shape[axis] - 1)
+        a = inside[tuple(sl)]
+        sl2 = list(sl)
+        sl2[axis] = slice(1, shape[axis])
+        b = inside[tuple(sl2)]
+        e = np.argwhere(a != b)
+        e = e[(e[:, o1] > 0) & (e[:, o2] > 0) & (e[:, o1] < cells[o1])
+              & (e[:, o2] < cells[o2])]
+        flip = a[tuple(e.T)]
+        ring = []
+        for d1, d2 in ((-1, -1), (0, -1), (0, 0), (-1, 0)):
+            c = e.copy()
+            c[:, o1] += d1
+            c[:, o2] += d2
+            ring.append(vid[tuple(c.T)])
+        q = np.stack(ring, axis=1)
+        q[~flip] = q[~flip][:, ::-1]  # counter-clockwise seen from outside
+        quads.append(q)
+    q = np.concatenate(quads)
+    tris = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    return vertices, tris.astype(np.int64)
+
+
+@dataclass
+class Creature:
+    """A procedural rigged mesh: rest mesh, skeleton, bone names, per-vertex skin weights
+    (B columns, rows sum to 1) and named poses (bone -> (axis, degrees), local rotations about
+    each bone's head composed down the chain)."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    skeleton: Skeleton
+    names: list
+    weights: np.ndarray
+    poses: dict
+
+
+def _capsule_sdf(points, a, b, r):
+    return segment_distance(points, a, b) - r
+
+
+def quadruped(cell=0.05):
+    """A thick-bodied quadruped (DESIGN.md §1.2's held-out case, rebuilt): long thigh and shin
+    bones with a short ankle bone between the shin and a long foot; the chest joint has three
+    children (neck and both front legs), the pelvis four (spine, hind legs, tail). One closed
+    skin (surface nets of a smooth union of capsules); weights fall off with the distance to
+    each bone (inverse sixth power, four largest kept), as a skinning tool would give."""
+    bones = []  # (name, parent name, head, tail, radius)
+
+    def add(name, parent, head, tail, radius):
+        bones.append((name, parent, np.array(head, float), np.array(tail, float), radius))
+
+    add("pelvis", None, (0.0, -0.5, 1.1), (0.0, -0.1, 1.12), 0.36)
+    add("spine", "pelvis", (0.0, -0.1, 1.12), (0.0, 0.35, 1.15), 0.38)
+    add("chest", "spine", (0.0, 0.35, 1.15), (0.0, 0.75, 1.2), 0.36)
+    add("neck", "chest", (0.0, 0.75, 1.2), (0.0, 1.05, 1.6), 0.18)
+    add("head", "neck", (0.0, 1.05, 1.6), (0.0, 1.5, 1.55), 0.2)
+    add("tail", "pelvis", (0.0, -0.5, 1.1), (0.0, -1.1, 1.2), 0.08)
+    for side, x in (("L", 0.22), ("R", -0.22)):
+        for leg, y, parent in (("hind", -0.45, "pelvis"), ("fore", 0.7, "chest")):
+            top = (x, y, 0.95)
+            knee = (x, y + 0.05, 0.55)
+            ankle = (x, y - 0.02, 0.2)
+            heel = (x, y + 0.06, 0.1)
+            toe = (x, y + 0.36, 0.06)
+            add(f"{leg}_thigh.{side}", parent, top, knee, 0.13)
+            add(f"{leg}_shin.{side}", f"{leg}_thigh.{side}", knee, ankle, 0.1)
+            add(f"{leg}_ankle.{side}", f"{leg}_shin.{side}", ankle, heel, 0.09)
+            add(f"{leg}_foot.{side}", f"{leg}_ankle.{side}", heel, toe, 0.07)
+    names = [b[0] for b in bones]
+    heads = np.array([b[2] for b in bones])
+    tails = np.array([b[3] for b in bones])
+    parents = np.array([names.index(b[1]) if b[1] else -1 for b in bones])
+    radii = np.array([b[4] for b in bones])
+    k = 0.06  # smooth-union blend radius
+
+    def sdf(p):
+        d = np.stack([_capsule_sdf(p, h, t, r) for h, t, r in zip(heads, tails, radii,
+                                                                   strict=True)], axis=1)
+        # Polynomial smooth minimum over all capsules (exponential form, stable).
+        m = d.min(axis=1, keepdims=True)
+        return (m[:, 0] - k * np.log(np.exp(-(d - m) / k).sum(axis=1)))
+
+    lo = np.minimum(heads, tails).min(axis=0) - 0.5
+    hi = np.maximum(heads, tails).max(axis=0) + 0.5
+    vertices, triangles = surface_nets(sdf, lo, hi, cell)
+    skeleton = Skeleton(heads, tails, parents)
+    dist = np.stack([segment_distance(vertices, h, t) for h, t in zip(heads, tails,
+                                                                      strict=True)], axis=1)
+    w = np.maximum(dist, 1e-6) ** -6.0
+    keep = np.argsort(-w, axis=1)[:, :4]
+    mask = np.zeros_like(w, bool)
+    np.put_along_axis(mask, keep, True, axis=1)
+    w = np.where(mask, w, 0.0)
+    w /= w.sum(axis=1, keepdims=True)
+    x = (1.0, 0.0, 0.0)
+    poses = {
+        "ankles 90°": {f"{leg}_ankle.{s}": (x, 90.0) for leg in ("hind", "fore")
+                        for s in "LR"},
+        "knees 90°, ankles -90°": {**{f"{leg}_shin.{s}": (x, 90.0 if leg == "hind" else -90.0)
+                                      for leg in ("hind", "fore") for s in "LR"},
+                                   **{f"{leg}_ankle.{s}": (x, -90.0 if leg == "hind" else 90.0)
+                                      for leg in ("hind", "fore") for s in "LR"}},
+        "branches 60–120°": {"neck": (x, -60.0), "fore_thigh.L": (x, 120.0),
+                             "fore_thigh.R": (x, -60.0), "hind_thigh.L": (x, -90.0),
+                             "hind_thigh.R": (x, 60.0), "tail": (x, 90.0),
+                             "spine": (x, 60.0)},
+        "stride": {"fore_thigh.L": (x, 60.0), "fore_shin.L": (x, -90.0),
+                   "fore_ankle.L": (x, 120.0), "hind_thigh.R": (x, -60.0),
+                   "hind_shin.R": (x, 90.0), "hind_ankle.R": (x, -120.0),
+                   "neck": (x, 45.0), "head": (x, -60.0), "chest": (x, -30.0)},
+    }
+    return Creature(vertices, triangles, skeleton, names, w, poses)
+
+
+def pose_transforms(skeleton, names, pose):
+    """(B, 3, 4) rest-to-pose transforms: each named bone turns by (axis, degrees) about its
+    rest head, in its parent's posed frame; children follow."""
+    from .rotations import axis_angle_matrix
+
+    count = skeleton.count
+    out = np.zeros((count, 3, 4))
+    order = np.argsort(_depths(skeleton.parents), kind="stable")
+    for b in order:  # per bone, not per vertex
+        axis, deg = pose.get(names[b], ((1.0, 0.0, 0.0), 0.0))
+        r = axis_angle_matrix(np.asarray(axis, float), np.radians(deg))
+        h = skeleton.heads[b]
+        local = np.concatenate([r, (h - r @ h)[:, None]], axis=1)
+        p = skeleton.parents[b]
+        if p < 0:
+            out[b] = local
+        else:
+            out[b, :, :3] = out[p, :, :3] @ local[:, :3]
+            out[b, :, 3] = out[p, :, :3] @ local[:, 3] + out[p, :, 3]
+    return out
+
+
+def _depths(parents):
+    from .skeleton import bone_depths
+
+    return bone_depths(parents)
+
+
+def linear_blend(vertices, weights, transforms):
+    """Linear blend skinning (the Armature modifier's default) of rest vertices."""
+    m = np.einsum("vb,bij->vij", weights, transforms)
+    return np.einsum("vij,vj->vi", m[:, :, :3], vertices) + m[:, :, 3]

@@ -1,16 +1,24 @@
 """Per-face target transforms: bone transforms, twist spreading and joint blending (DESIGN.md §1.2).
 
 A face's target is its owner bone's map applied to the face's rest simplex points (system.py).
-With twist spreading or joint blending on, that map depends on the point's parameter t in [0, 1]
-along the bone. Maps are evaluated for a small set of *drivers*, each an (owner, neighbour, side, t)
-sample; a point's map is a fixed linear combination of at most two drivers (piecewise-linear in t),
-so every frame is linear in the drivers' transforms (the Φ path of DESIGN.md §1.3). With
-`levels=None` every point is its own driver: the exact maps.
+Maps are evaluated for a set of *drivers*; a point's map is a fixed linear combination of
+drivers, so every frame is linear in the drivers' transforms (the Φ path of DESIGN.md §1.3).
+
+A driver's map is a chain: a base bone's map F_base (with its spread twist), then steps, each a
+joint j = (a, c) taken to a fraction h: G_j^h ∘ Tw_c(τ φ_c), where G_j = F_a^-1 F_c Tw_c(-φ_c) is
+the joint's relative map without c's own twist, raised to h about the joint (rotation slerped
+from the identity, stretch interpolated, pivot the rest joint). h is the joint's band parameter
+(bands.py): 1 on c's side beyond the band, 0 on the other, 1/2 on the boundary between the two
+owners' regions. One joint reproduces the two-bone blend; a short bone in a wide band gets the
+product of both of its joints (the band spills through it); at a branch, each child's joint acts
+only where its boundary is near.
+
+Points outside every band use their owner's map, sampled along the bone where the twist is
+spread (piecewise-linear in t, `levels` samples); points inside a band are exact (one driver
+per distinct mesh vertex and chain).
 
 Twist spreading and joint blending act only where one connected piece of the mesh spans both
-bones of a joint (DESIGN.md §1.5): a face twists only when its piece also holds faces of its
-owner's parent, and blends only toward a neighbour bone that owns faces of its piece. A piece
-owned by one bone gets that bone's plain map.
+bones of a joint (DESIGN.md §1.5). A piece owned by one bone gets that bone's plain map.
 """
 
 from dataclasses import dataclass
@@ -18,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import bands as bandlib
 from .errors import InvalidInputError
 from .rotations import (
     axis_angle_matrix,
@@ -27,23 +36,35 @@ from .rotations import (
     slerp,
     twist_angle,
 )
-from .skeleton import segment_distance
+from .skeleton import bone_depths, segment_distance
 
-# Blend sides: the face is near its owner's head (neighbour = parent) or tail (neighbour = child).
+# Legacy blend sides (face_parameters): near the owner's head (neighbour = parent) or tail.
 SIDE_NONE, SIDE_HEAD, SIDE_TAIL = 0, 1, 2
+BANDS = ("limb", "bone")
+# The defaults chosen with `bench --quality` (README, "Defaults and why"): twist spreading on,
+# a band of 3 limb radii on each side of every joint.
+DEFAULT_TWIST = True
+DEFAULT_JOINT_BLEND = 3.0
+LIMB_BLEND_MAX = 4.0  # joint_blend with band="limb": the half-width in local radii
+BONE_BLEND_MAX = 0.5  # band="bone" (legacy): a fraction of the bone length
 
 
 @dataclass(frozen=True)
 class TargetSettings:
     twist: bool = False
-    joint_blend: float = 0.0
-    levels: int | None = 16  # samples per twisting bone or blend band; None = exact per point
+    joint_blend: float = 0.0  # the user's scale on the band (0 = the paper's hard boundary)
+    levels: int | None = 16  # samples per twisting bone; None = exact per point
+    band: str = "limb"  # "limb": surface band scaled by the local radius; "bone": legacy
 
     def __post_init__(self):
-        if not np.isfinite(self.joint_blend) or not 0.0 <= self.joint_blend <= 0.5:
+        if self.band not in BANDS:
+            raise InvalidInputError(f"band must be one of {BANDS}, got {self.band!r}")
+        top = LIMB_BLEND_MAX if self.band == "limb" else BONE_BLEND_MAX
+        if not np.isfinite(self.joint_blend) or not 0.0 <= self.joint_blend <= top:
+            unit = "the band's half-width in limb radii" if self.band == "limb" else \
+                "a fraction of the bone length"
             raise InvalidInputError(
-                f"joint_blend must be in [0, 0.5] (a fraction of the bone length), "
-                f"got {self.joint_blend}"
+                f"joint_blend must be in [0, {top}] ({unit}), got {self.joint_blend}"
             )
         if self.levels is not None and self.levels < 2:
             raise InvalidInputError(f"levels must be at least 2 or None, got {self.levels}")
@@ -56,18 +77,28 @@ class TargetSettings:
 
 @dataclass(frozen=True)
 class Drivers:
-    """Driver samples (K of them) and the sparse (m, K) map from drivers to face targets."""
+    """K driver chains and the sparse (P, K) map from drivers to the maps at points."""
 
-    owner: np.ndarray  # (K,) bone index, -1 = the rest shape (identity)
-    neighbour: np.ndarray  # (K,) bone blended with, -1 = none
-    side: np.ndarray  # (K,) SIDE_*
-    t: np.ndarray  # (K,) parameter along the owner
-    twist: np.ndarray  # (K,) bool: the owner's twist is spread along it
-    point_weights: sp.csr_matrix  # (P, K) from drivers to the maps at points; rows sum to 1
+    owner: np.ndarray  # (K,) base bone, -1 = the rest shape (identity)
+    base_joint: np.ndarray  # (K,) joint whose twist φ turns the base (-1: none)
+    base_twist: np.ndarray  # (K,) the base's pre-rotation Tw(base_twist · φ), e.g. -(1 - t)
+    step_joint: np.ndarray  # (K, S) joints of the chain, root-most first, -1 = none
+    step_h: np.ndarray  # (K, S) the fraction of each joint
+    step_twist: np.ndarray  # (K, S) τ: the child's twist after the step, in units of its φ
+    joint_parent: np.ndarray  # (J,) effective parent of each joint
+    joint_child: np.ndarray  # (J,)
+    point_weights: sp.csr_matrix  # (P, K) rows sum to 1
+    band_radius: np.ndarray = None  # (J,) the limb's radius at each joint (0: no band)
+    band_width: np.ndarray = None  # (J,) half-width of each joint's band
 
     @property
     def count(self):
         return len(self.owner)
+
+    @property
+    def t(self):
+        """Parameter along the owner of unchained drivers (1 where the twist is not spread)."""
+        return np.where(self.base_joint >= 0, 1.0 + self.base_twist, 1.0)
 
 
 def piece_bones(piece, owner, n_bones):
@@ -85,8 +116,9 @@ def owns_in_piece(keys, piece, bones, n_bones):
 
 
 def face_parameters(skeleton, centroids, owner, settings, t_range=None, piece=None):
-    """Each face's t along its owner, its blend neighbour and side, and whether its owner's
-    twist is spread over it (rest geometry).
+    """Each face's t along its owner, its blend neighbour and side under the legacy
+    bone-length band, and whether its owner's twist is spread over it (rest geometry). The
+    drivers no longer use it (they use bands.py); kept for callers that describe faces.
 
     t_range (lo, hi) per face, from its corners: a face overlapping a blend band blends even
     when its centroid lies outside it (coarse meshes with faces longer than the band).
@@ -148,81 +180,209 @@ def point_parameters(skeleton, points, bone):
     return np.clip((rel * skeleton.axes[bone]).sum(axis=1) / skeleton.lengths[bone], 0.0, 1.0)
 
 
-def _group_samples(side, twist, jb, levels):
-    """The t samples of a driver group: piecewise-linear breakpoints covering [0, 1].
-
-    Twisting bones get `levels` samples along the whole bone; a blend band gets about
-    `levels * joint_blend` more (at least 4) inside the band, where the map also turns.
-    """
-    grid = np.linspace(0.0, 1.0, levels) if twist else np.array([0.0, 1.0])
-    if side == SIDE_NONE:
-        return grid if twist else np.array([1.0])
-    band = np.linspace(0.0, jb, max(4, int(np.ceil(levels * jb)) + 1))
-    if side == SIDE_TAIL:
-        band = 1.0 - band
-    inside = (grid > jb) if side == SIDE_HEAD else (grid < 1.0 - jb)
-    return np.unique(np.concatenate([band, grid[inside]]))
-
-
-def _driver_key(bone, neighbour, side, t, twist, jb):
-    """Samples outside a blend band are the bone's own map: share them with the unblended group."""
-    if side == SIDE_HEAD and t >= jb or side == SIDE_TAIL and t <= 1.0 - jb:
-        return (bone, -1, SIDE_NONE, t, twist)
-    return (bone, neighbour, side, t, twist)
+def point_vertices(points, n_corner_points):
+    """A vertex index per simplex corner point (points at the same rest position share one),
+    -1 for the points after the corners: the mesh's connectivity as the bands see it."""
+    out = np.full(len(points), -1, dtype=np.int64)
+    if n_corner_points:
+        _, inv = np.unique(points[:n_corner_points], axis=0, return_inverse=True)
+        out[:n_corner_points] = inv.reshape(-1)
+    return out
 
 
 def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None):
-    """Drivers for faces (owner per face, blend side from its centroid) and the weights of the
-    given points (each belonging to face point_face[p], usually its simplex points). piece
-    (faces,) the connected piece of each face (face_parameters)."""
+    """Drivers for faces (owner per face) and the weights of the given points (each belonging
+    to face point_face[p]; the first 3 per face are its corners in face order, as the
+    deformer builds them; further points, e.g. orphan vertices, follow their face's owner).
+    piece (faces,) the connected piece of each face (None: one piece)."""
     owner = np.asarray(owner, dtype=np.int64)
+    m = len(owner)
+    piece = np.zeros(m, dtype=np.int64) if piece is None else np.asarray(piece, np.int64)
     p_owner = owner[point_face]
     t = np.ones(len(points))
     if skeleton is not None and (p_owner >= 0).any():
         sel = p_owner >= 0
         t[sel] = point_parameters(skeleton, points[sel], p_owner[sel])
-    t_lo = np.full(len(owner), np.inf)
-    t_hi = np.full(len(owner), -np.inf)
-    np.minimum.at(t_lo, point_face, t)
-    np.maximum.at(t_hi, point_face, t)
-    _, neighbour, side, twist = face_parameters(skeleton, centroids, owner, settings,
-                                                (t_lo, t_hi), piece)
-    if settings.levels is None:
-        weights = sp.identity(len(points), format="csr")
-        return Drivers(p_owner, neighbour[point_face], side[point_face], t, twist[point_face],
-                       weights)
-    keys = np.stack([owner, neighbour, side, twist], axis=1)
-    groups, group_of_face = np.unique(keys, axis=0, return_inverse=True)
-    group_of_point = group_of_face.reshape(-1)[point_face]
-    index = {}  # driver key -> driver number
-    rows, cols, vals = [], [], []
-    jb = settings.joint_blend
-    by_group = np.argsort(group_of_point, kind="stable")
-    bounds = np.searchsorted(group_of_point[by_group], np.arange(len(groups) + 1))
-    for g, (b, n, s, tw) in enumerate(groups):
-        pts = by_group[bounds[g]:bounds[g + 1]]
-        samples = _group_samples(s, bool(tw), jb, settings.levels)
-        ids = np.array([index.setdefault(_driver_key(b, n, s, float(x), int(tw), jb), len(index))
-                        for x in samples])
-        if len(samples) == 1:
-            rows.append(pts)
-            cols.append(np.full(len(pts), ids[0]))
-            vals.append(np.ones(len(pts)))
+    if skeleton is None or not (owner >= 0).any():
+        joints = bandlib.Joints(np.zeros(0, np.int64), np.zeros(0, np.int64),
+                                np.full(m, -1, np.int64))
+    else:
+        joints = bandlib.face_joints(skeleton.parents, owner, piece)
+    p_head = joints.head_joint[point_face]  # the joint (effective parent, owner) of each point
+    twist = p_head >= 0 if settings.twist else np.zeros(len(points), bool)
+    samples = _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t,
+                            centroids)
+    in_band = np.zeros(len(points), bool)
+    in_band[samples.point] = True
+    table = _DriverTable()
+    out = np.nonzero(~in_band)[0]  # outside every band: the owner's map (maybe twisted)
+    _plain_drivers(table, out, p_owner[out], np.where(twist[out], p_head[out], -1), t[out],
+                   settings.levels)
+    band = np.nonzero(in_band)[0]
+    if len(band):
+        _chain_drivers(table, band, samples, p_owner, p_head, twist, t, piece[point_face],
+                       joints, skeleton, point_vertices(points, 3 * m))
+    return table.drivers(len(points), joints, samples)
+
+
+def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t, centroids):
+    if settings.joint_blend <= 0.0 or joints.count == 0:
+        zero = np.zeros(joints.count)
+        return bandlib.BandSamples(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                                   zero, zero)
+    m = len(owner)
+    if settings.band == "bone":
+        return bandlib.bone_bands(skeleton, owner, joints, settings.joint_blend, t, point_face,
+                                  centroids)
+    corners = 3 * m
+    vertex = point_vertices(points, corners)
+    tris = vertex[:corners].reshape(m, 3)
+    rest = np.zeros((int(tris.max()) + 1, 3))
+    rest[tris.ravel()] = points[:corners]
+    return bandlib.limb_bands(rest, tris, owner, piece, skeleton, joints,
+                              settings.joint_blend, vertex, point_face)
+
+
+class _DriverTable:
+    """Drivers added in blocks (arrays), and the (point, driver, weight) triples."""
+
+    def __init__(self):
+        self.blocks = []  # (base, base_joint, base_twist, step_joint, step_h, step_tau)
+        self.count = 0
+        self.rows, self.cols, self.vals = [], [], []
+
+    def add(self, base, base_joint, base_twist, step_joint=None, step_h=None, step_tau=None):
+        k = len(base)
+        if step_joint is None:
+            step_joint = np.full((k, 0), -1, np.int64)
+            step_h = step_tau = np.zeros((k, 0))
+        self.blocks.append((np.asarray(base, np.int64), np.asarray(base_joint, np.int64),
+                            np.asarray(base_twist, np.float64), step_joint, step_h, step_tau))
+        self.count += k
+        return np.arange(self.count - k, self.count)
+
+    def link(self, points, drivers, weights):
+        self.rows.append(points)
+        self.cols.append(drivers)
+        self.vals.append(weights)
+
+    def drivers(self, n_points, joints, samples):
+        steps = max([b[3].shape[1] for b in self.blocks], default=0)
+
+        def pad(a, fill):
+            out = np.full((len(a), steps), fill, dtype=a.dtype)
+            out[:, :a.shape[1]] = a
+            return out
+
+        def cat(i, dtype):
+            return np.concatenate([b[i] for b in self.blocks]) if self.blocks \
+                else np.zeros(0, dtype)
+
+        step = [np.concatenate([pad(b[i], f) for b in self.blocks]) if self.blocks
+                else np.zeros((0, 0)) for i, f in ((3, -1), (4, 0.0), (5, 0.0))]
+        weights = sp.csr_matrix(
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+            shape=(n_points, self.count))
+        weights.eliminate_zeros()
+        return Drivers(cat(0, np.int64), cat(1, np.int64), cat(2, np.float64),
+                       step[0].astype(np.int64), step[1], step[2], joints.parent,
+                       joints.child, weights, samples.radius, samples.width)
+
+
+def _plain_drivers(table, pts, owner, twist_joint, t, levels):
+    """The owner's own map; with a spread twist piecewise-linear in t over `levels` samples
+    (exact per point when levels is None)."""
+    if len(pts) == 0:
+        return
+    keys = np.stack([owner, twist_joint], axis=1)
+    groups, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    for g, (b, j) in enumerate(groups):
+        sel = np.nonzero(inverse == g)[0]
+        tt = t[sel]
+        sel = pts[sel]
+        if j < 0 or b < 0:
+            d = table.add([b], [-1], [0.0])
+            table.link(sel, np.full(len(sel), d[0]), np.ones(len(sel)))
+        elif levels is None:
+            ids = table.add(np.full(len(sel), b), np.full(len(sel), j), tt - 1.0)
+            table.link(sel, ids, np.ones(len(sel)))
         else:
-            pos = np.interp(t[pts], samples, np.arange(len(samples)))
-            lo = np.minimum(np.floor(pos).astype(np.int64), len(samples) - 2)
+            grid = np.linspace(0.0, 1.0, levels)
+            ids = table.add(np.full(levels, b), np.full(levels, j), grid - 1.0)
+            pos = np.interp(tt, grid, np.arange(levels))
+            lo = np.minimum(np.floor(pos).astype(np.int64), levels - 2)
             w = pos - lo
-            rows += [pts, pts]
-            cols += [ids[lo], ids[lo + 1]]
-            vals += [1.0 - w, w]
-    table = np.array(list(index), dtype=np.float64).reshape(-1, 5)
-    weights = sp.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-        shape=(len(points), len(index)),
-    )
-    weights.eliminate_zeros()
-    return Drivers(table[:, 0].astype(np.int64), table[:, 1].astype(np.int64),
-                   table[:, 2].astype(np.int64), table[:, 3], table[:, 4] > 0, weights)
+            table.link(sel, ids[lo], 1.0 - w)
+            table.link(sel, ids[lo + 1], w)
+
+
+def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joints,
+                   skeleton, vertex):
+    """Exact drivers for points inside bands: one per distinct (vertex, chain) (module
+    docstring). Points are grouped by owner, piece and the set of joints whose bands hold
+    them, so each chain's structure is worked out once per group (a few per joint)."""
+    order = np.lexsort((samples.joint, samples.point))
+    s_point, s_joint, s_h = samples.point[order], samples.joint[order], samples.h[order]
+    starts = np.searchsorted(s_point, band)
+    counts = np.searchsorted(s_point, band, side="right") - starts
+    width = int(counts.max())
+    slots = np.full((len(band), width), -1, dtype=np.int64)
+    hs = np.zeros((len(band), width))
+    for s in range(width):
+        ok = counts > s
+        slots[ok, s] = s_joint[starts[ok] + s]
+        hs[ok, s] = s_h[starts[ok] + s]
+    anc = bandlib.ancestor_matrix(skeleton.parents)
+    child_depth = bone_depths(skeleton.parents)[joints.child]
+    # The head joint of (piece, bone): the chain climbs through these.
+    head_of = {}
+    sel = p_head >= 0
+    for pc, b, j in np.unique(np.stack([p_piece[sel], p_owner[sel], p_head[sel]], 1), axis=0):
+        head_of[(int(pc), int(b))] = int(j)
+    sig = np.concatenate([np.stack([p_owner[band], p_piece[band], twist[band]], 1), slots], 1)
+    groups, inverse = np.unique(sig, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    for g, row in enumerate(groups):  # per group of points sharing a chain, not per point
+        o, pc, tw = int(row[0]), int(row[1]), bool(row[2])
+        js = [int(x) for x in row[3:] if x >= 0]
+        idx = np.nonzero(inverse == g)[0]
+        col = {int(j): hs[idx, s] for s, j in enumerate(row[3:]) if j >= 0}
+        pts = band[idx]
+        # Unique by vertex: points of one vertex in one group have the same map.
+        _, first, back = np.unique(vertex[pts], return_index=True, return_inverse=True)
+        back = back.reshape(-1)
+        uniq = pts[first]
+        n = len(uniq)
+        # The chain climbs from the owner along its effective parents to the parent of the
+        # root-most joint whose band holds the point; joints in between are whole (h = 1).
+        on_path = [j for j in js if anc[o, joints.child[j]]]
+        path = []
+        if on_path:
+            top = min(on_path, key=lambda j: child_depth[j])
+            j = head_of.get((pc, o), -1)
+            while j >= 0:
+                path.append(j)
+                if j == top:
+                    break
+                j = head_of.get((pc, int(joints.parent[j])), -1)
+            path.reverse()
+        others = sorted((j for j in js if j not in path), key=lambda j: child_depth[j])
+        plan = [(j, col[j][first] if j in col else np.ones(n),
+                 (t[uniq] if joints.child[j] == o else np.ones(n)) if tw else np.zeros(n))
+                for j in path]
+        plan += [(j, col[j][first], np.zeros(n)) for j in others]
+        if path:
+            base, base_joint, base_twist = int(joints.parent[path[0]]), -1, np.zeros(n)
+        else:
+            base = o
+            base_joint = head_of.get((pc, o), -1) if tw else -1
+            base_twist = t[uniq] - 1.0 if base_joint >= 0 else np.zeros(n)
+        ids = table.add(np.full(n, base), np.full(n, base_joint), base_twist,
+                        np.array([[j] * n for j, _, _ in plan], np.int64).T.reshape(n, -1),
+                        np.array([h for _, h, _ in plan]).T.reshape(n, -1),
+                        np.array([tau for _, _, tau in plan]).T.reshape(n, -1))
+        table.link(pts, ids[back], np.ones(len(pts)))
 
 
 def bone_twists(skeleton, transforms):
@@ -234,21 +394,30 @@ def bone_twists(skeleton, transforms):
     return np.where(parents >= 0, phi, 0.0)
 
 
-def _bone_map_at(skeleton, transforms, twist, bone, t):
-    """Affine (3, 4) of `bone` at parameter t: its transform after the spread twist pre-rotation
-    Twist(-(1-t) phi) about its rest axis through its rest head (DESIGN.md §1.2); twist the
-    angle phi of each entry (0 where the twist is not spread)."""
-    m = transforms[bone, :, :3]
+def joint_twists(skeleton, transforms, parent, child):
+    """Twist angle of each joint's child about its rest axis relative to the joint's parent."""
+    rot, _ = polar(transforms[:, :, :3])
+    rel = np.swapaxes(rot[parent], 1, 2) @ rot[child]
+    return twist_angle(quat_from_matrix(rel), skeleton.axes[child])
+
+
+def _affine(linear, translation):
+    out = np.zeros(linear.shape[:-2] + (4, 4))
+    out[..., :3, :3] = linear
+    out[..., :3, 3] = translation
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def _twist_about(skeleton, bone, angle):
+    """(k, 4, 4) rotations by `angle` about each bone's rest axis through its rest head."""
+    r = axis_angle_matrix(skeleton.axes[bone], angle)
     head = skeleton.heads[bone]
-    tw = axis_angle_matrix(skeleton.axes[bone], -(1.0 - t) * twist)
-    a = m @ tw
-    moved_head = np.einsum("kij,kj->ki", m, head) + transforms[bone, :, 3]
-    trans = moved_head - np.einsum("kij,kj->ki", a, head)
-    return a, trans
+    return _affine(r, head - np.einsum("kij,kj->ki", r, head))
 
 
 def driver_transforms(skeleton, transforms, drivers, settings):
-    """The (K, 3, 4) target of every driver for one pose."""
+    """The (K, 3, 4) target of every driver for one pose (module docstring)."""
     count = drivers.count
     out = np.tile(np.eye(3, 4), (count, 1, 1))
     owned = drivers.owner >= 0
@@ -257,37 +426,41 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     if settings.is_plain:
         out[owned] = transforms[drivers.owner[owned]]
         return out
-    twists = bone_twists(skeleton, transforms) if settings.twist else np.zeros(skeleton.count)
+    bones = _affine(transforms[:, :, :3], transforms[:, :, 3])
+    jp, jc = drivers.joint_parent, drivers.joint_child
+    phi = joint_twists(skeleton, transforms, jp, jc) if settings.twist and len(jc) \
+        else np.zeros(len(jc))
     idx = np.nonzero(owned)[0]
-    b = drivers.owner[idx]
-    a_own, t_own = _bone_map_at(skeleton, transforms, twists[b] * drivers.twist[idx], b,
-                                drivers.t[idx])
-    out[idx, :, :3] = a_own
-    out[idx, :, 3] = t_own
-    blend = drivers.side[idx] != SIDE_NONE
-    if not blend.any():
-        return out
-    j = idx[blend]
-    b, n, s, t = drivers.owner[j], drivers.neighbour[j], drivers.side[j], drivers.t[j]
-    head_side = s == SIDE_HEAD
-    # The joint is the child's rest head; the neighbour is taken at its end on the joint.
-    joint = skeleton.heads[np.where(head_side, b, n)]
-    a_o, t_o = a_own[blend], t_own[blend]
-    # A child blended with shares this piece with its parent: its twist is spread here.
-    a_n, t_n = _bone_map_at(skeleton, transforms, twists[n], n, np.where(head_side, 1.0, 0.0))
-    u = np.where(head_side, t, 1.0 - t) / settings.joint_blend
-    alpha = 0.5 + 0.5 * _smoothstep(np.clip(u, 0.0, 1.0))
-    r_o, p_o = polar(a_o)
-    r_n, p_n = polar(a_n)
-    rot = matrix_from_quat(slerp(quat_from_matrix(r_n), quat_from_matrix(r_o), alpha))
-    stretch = (1 - alpha)[:, None, None] * p_n + alpha[:, None, None] * p_o
-    a = rot @ stretch
-    moved_joint = ((1 - alpha)[:, None] * (np.einsum("kij,kj->ki", a_n, joint) + t_n)
-                   + alpha[:, None] * (np.einsum("kij,kj->ki", a_o, joint) + t_o))
-    out[j, :, :3] = a
-    out[j, :, 3] = moved_joint - np.einsum("kij,kj->ki", a, joint)
+    a = bones[drivers.owner[idx]]
+    bj = drivers.base_joint[idx]
+    tw = bj >= 0
+    if tw.any():
+        a[tw] = a[tw] @ _twist_about(skeleton, jc[bj[tw]], drivers.base_twist[idx][tw] *
+                                     phi[bj[tw]])
+    if drivers.step_joint.shape[1] and len(jc):
+        # G_j = F_a^-1 F_c Tw_c(-φ): the joint's relative map without the child's own twist.
+        g = np.linalg.inv(bones[jp]) @ bones[jc] @ _twist_about(skeleton, jc, -phi)
+        g_rot, g_stretch = polar(g[:, :3, :3])
+        g_quat = quat_from_matrix(g_rot)
+        pivot = skeleton.heads[jc]
+        moved = np.einsum("kij,kj->ki", g[:, :3, :3], pivot) + g[:, :3, 3] - pivot
+        ident = np.array([1.0, 0.0, 0.0, 0.0])
+        for s in range(drivers.step_joint.shape[1]):
+            js = drivers.step_joint[idx, s]
+            on = js >= 0
+            if not on.any():
+                continue
+            j = js[on]
+            h = drivers.step_h[idx, s][on]
+            rot = matrix_from_quat(slerp(ident, g_quat[j], h))
+            lin = rot @ (np.eye(3) + h[:, None, None] * (g_stretch[j] - np.eye(3)))
+            p = pivot[j]
+            step = _affine(lin, p + h[:, None] * moved[j] - np.einsum("kij,kj->ki", lin, p))
+            tau = drivers.step_twist[idx, s][on]
+            turn = tau != 0
+            if turn.any():
+                step[turn] = step[turn] @ _twist_about(skeleton, jc[j[turn]],
+                                                       tau[turn] * phi[j[turn]])
+            a[on] = a[on] @ step
+    out[idx] = a[:, :3, :]
     return out
-
-
-def _smoothstep(u):
-    return u * u * (3.0 - 2.0 * u)

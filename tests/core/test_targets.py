@@ -63,7 +63,7 @@ def test_a_179_degree_twist_keeps_the_cross_section(two_bone_tube, mode):
 def test_joint_blending_keeps_a_bend_from_folding(two_bone_tube, energy):
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (1, 0, 0), 90.0, (0, 0, 1))
-    blended = bind(v, t, owner, sk, energy=energy, joint_blend=0.3).deform(pose)
+    blended = bind(v, t, owner, sk, energy=energy, joint_blend=2.0).deform(pose)
     assert metrics.volume_ratio(v, blended, t) >= 0.95
     assert metrics.fold_overs(v, blended, t) == 0
     hard = bind(v, t, owner, sk, energy=energy, joint_blend=0.0).deform(pose)
@@ -75,7 +75,7 @@ def test_joint_blending_keeps_a_bend_from_folding(two_bone_tube, energy):
 def test_blending_and_twist_keep_volume_through_a_179_degree_twist(two_bone_tube, energy):
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (0, 0, 1), 179.0, (0, 0, 1))
-    x = bind(v, t, owner, sk, energy=energy, twist=True, joint_blend=0.3).deform(pose)
+    x = bind(v, t, owner, sk, energy=energy, twist=True, joint_blend=2.0).deform(pose)
     assert metrics.volume_ratio(v, x, t) >= 0.99
     assert metrics.fold_overs(v, x, t) == 0
 
@@ -83,7 +83,7 @@ def test_blending_and_twist_keep_volume_through_a_179_degree_twist(two_bone_tube
 def test_quantised_levels_approach_the_exact_maps(two_bone_tube):
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (1, 0, 1), 120.0, (0, 0, 1))
-    settings = dict(twist=True, joint_blend=0.3)
+    settings = dict(twist=True, joint_blend=2.0)
     exact = bind(v, t, owner, sk, levels=None, path="solve", **settings).deform(pose)
     errors = [np.abs(bind(v, t, owner, sk, levels=k, **settings).deform(pose) - exact).max()
               for k in (4, 16, 64)]

@@ -1,0 +1,201 @@
+"""Joint bands set by the limb (DESIGN.md §1.2, "The band's width is set by the limb").
+
+A joint is a pair (a, c): bone c and its *effective parent* a, the nearest ancestor owning faces
+of the same connected piece (a bone owning nothing there is skipped, §1.5). The band of a joint
+is measured on the surface, from the boundary between a's and c's regions (the vertices touching
+faces of both), as a geodesic distance g along the mesh edges; its half-width is
+`scale * r`, r the median distance of the boundary from the nearer of the joint's two bones
+(the limb's local radius).
+A point at surface distance g on c's side gets the joint's blend parameter
+h = 1/2 + S(g/w)/2, on the other side 1/2 - S(g/w)/2, S the smoothstep: 1/2 on the boundary
+(continuous across it), flat at the band's edges (`profile`). Because g runs
+over the surface, a band wider than a short bone spills into the bones beyond it, and at a
+branching joint a face is reached only by the boundaries it sits near.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from .skeleton import bone_depths, segment_distance
+
+
+@dataclass(frozen=True)
+class Joints:
+    """Joints between bones of one piece: effective parent, child, rest pivot (child's head)."""
+
+    parent: np.ndarray  # (J,)
+    child: np.ndarray  # (J,)
+    head_joint: np.ndarray  # (faces,) the joint (effective parent, owner) of each face, -1 none
+
+    @property
+    def count(self):
+        return len(self.child)
+
+
+def ancestor_matrix(parents):
+    """(B, B) bool: [b, a] True where a is b or an ancestor of b."""
+    n = len(parents)
+    anc = np.eye(n, dtype=bool)
+    up = np.arange(n)
+    for _ in range(n):
+        up = np.where(up >= 0, parents[np.maximum(up, 0)], -1)
+        ok = up >= 0
+        if not ok.any():
+            break
+        anc[np.nonzero(ok)[0], up[ok]] = True
+    return anc
+
+
+def face_joints(parents, owner, piece):
+    """Joints (effective parent, child) of every piece and each face's head joint."""
+    n_bones = len(parents)
+    owned = owner >= 0
+    keys = np.unique(piece[owned] * n_bones + owner[owned])
+    keyset = set(keys.tolist())
+    eff = np.full(len(keys), -1, dtype=np.int64)
+    for i, key in enumerate(keys.tolist()):  # one per (piece, bone) pair, not per vertex
+        p, b = divmod(key, n_bones)
+        a = parents[b]
+        while a >= 0 and p * n_bones + a not in keyset:
+            a = parents[a]
+        eff[i] = a
+    has = eff >= 0
+    pairs = np.unique(np.stack([eff[has], keys[has] % n_bones], axis=1), axis=0)
+    pairs = pairs.reshape(-1, 2)
+    joint_of_key = np.full(len(keys), -1, dtype=np.int64)
+    if len(pairs):
+        code = eff[has] * n_bones + keys[has] % n_bones
+        joint_of_key[has] = np.searchsorted(pairs[:, 0] * n_bones + pairs[:, 1], code)
+    head = np.full(len(owner), -1, dtype=np.int64)
+    head[owned] = joint_of_key[np.searchsorted(keys, piece[owned] * n_bones + owner[owned])]
+    return Joints(pairs[:, 0].copy(), pairs[:, 1].copy(), head)
+
+
+def surface_graph(vertices, triangles):
+    """Symmetric sparse edge-length graph of the mesh (each edge once)."""
+    e = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    e = np.unique(e, axis=0)
+    w = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+    w = np.maximum(w, 1e-12)  # a zero-length edge would vanish from the sparse graph
+    n = len(vertices)
+    g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    return g + g.T
+
+
+def profile(u):
+    """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 on the boundary,
+    a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend, band 2 radii: this
+    keeps 0.47 of the smallest face's area; one smoothstep across the whole band, steepest on
+    the boundary, keeps 0.15.)"""
+    return 0.5 + 0.5 * np.sign(u) * smoothstep(np.abs(u))
+
+
+def smoothstep(u):
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+@dataclass(frozen=True)
+class BandSamples:
+    """(point, joint, h) triples: the points inside each joint's band and their blend
+    parameter; plus each joint's radius and half-width (0 where the regions do not touch)."""
+
+    point: np.ndarray
+    joint: np.ndarray
+    h: np.ndarray
+    radius: np.ndarray  # (J,)
+    width: np.ndarray  # (J,)
+
+
+def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point_vertex,
+               point_face):
+    """The surface band of every joint (module docstring). point_vertex/point_face: the mesh
+    vertex and face of each simplex point (points of other kinds: vertex -1)."""
+    n = len(vertices)
+    graph = surface_graph(vertices, triangles)
+    anc = ancestor_matrix(skeleton.parents)
+    p_owner = owner[point_face]
+    p_piece = piece[point_face]
+    radius = np.zeros(joints.count)
+    width = np.zeros(joints.count)
+    out_p, out_j, out_h = [], [], []
+    for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
+        faces_c = np.nonzero(joints.head_joint == j)[0]
+        pieces = np.unique(piece[faces_c])
+        faces_a = np.nonzero((owner == a) & np.isin(piece, pieces))[0]
+        mark_a = np.zeros(n, bool)
+        mark_a[triangles[faces_a].ravel()] = True
+        mark_c = np.zeros(n, bool)
+        mark_c[triangles[faces_c].ravel()] = True
+        boundary = np.nonzero(mark_a & mark_c)[0]
+        if len(boundary) == 0:
+            continue  # the two regions do not touch: nothing to blend across
+        # The limb's thickness where the regions meet: the boundary's distance from the
+        # nearer of the two bones (a joint sunk inside a body, a tail's or a leg's root,
+        # does not make the band as wide as the body).
+        near = np.minimum(
+            segment_distance(vertices[boundary], skeleton.heads[c], skeleton.tails[c]),
+            segment_distance(vertices[boundary], skeleton.heads[a], skeleton.tails[a]))
+        radius[j] = np.median(near)
+        width[j] = w = scale * radius[j]
+        if w <= 0:
+            continue
+        dist = dijkstra(graph, directed=False, indices=boundary, min_only=True, limit=w)
+        pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
+        g = dist[point_vertex[pts]]
+        inside = g < w
+        pts, g = pts[inside], g[inside]
+        c_side = anc[p_owner[pts], c]
+        u = np.where(c_side, 1.0, -1.0) * g / w
+        out_p.append(pts)
+        out_j.append(np.full(len(pts), j))
+        out_h.append(profile(u))
+    cat = _cat
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), cat(out_h, np.float64),
+                       radius, width)
+
+
+def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
+    """The legacy band (before issue 11): a fraction jb of each bone's length on both sides of
+    a connected joint, only between the joint's two bones; a parent's face blends toward its
+    nearest child. Kept to measure against (bench, tests)."""
+    p_owner = owner[point_face]
+    connected = skeleton.connected_to_parent()
+    out_p, out_j, out_h = [], [], []
+    nearest_child = {}
+    for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
+        if skeleton.parents[c] != a or not connected[c]:
+            continue
+        kids = [k for k in range(joints.count) if joints.parent[k] == a]
+        if a not in nearest_child:
+            faces = np.nonzero(owner == a)[0]
+            dist = np.stack([segment_distance(centroids[faces], skeleton.heads[joints.child[k]],
+                                              skeleton.tails[joints.child[k]]) for k in kids], 1)
+            best = np.full(len(owner), -1, dtype=np.int64)
+            best[faces] = np.array(kids)[np.argmin(dist, axis=1)]
+            nearest_child[a] = best
+        own_c = np.nonzero((p_owner == c) & (joints.head_joint[point_face] == j))[0]
+        u_c = point_t[own_c] / jb
+        own_a = np.nonzero((p_owner == a) & (nearest_child[a][point_face] == j))[0]
+        u_a = (1.0 - point_t[own_a]) / jb
+        for pts, u, sign in ((own_c, u_c, 1.0), (own_a, u_a, -1.0)):
+            inside = u < 1.0
+            out_p.append(pts[inside])
+            out_j.append(np.full(int(inside.sum()), j))
+            out_h.append(0.5 + sign * 0.5 * smoothstep(u[inside]))
+    cat = _cat
+    width = jb * skeleton.lengths[joints.child]
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), cat(out_h, np.float64),
+                       width * 0.0, width)
+
+
+def _cat(xs, dtype):
+    return np.concatenate(xs).astype(dtype) if xs else np.zeros(0, dtype)
+
+
+def chain_order(skeleton):
+    """Depth of every bone (steps are applied root-most first)."""
+    return bone_depths(skeleton.parents)

@@ -1,0 +1,111 @@
+"""Joint bands set by the limb (DESIGN.md §1.2) on the procedural quadruped and thick tubes:
+the defaults against linear blend skinning with the same weights."""
+
+import numpy as np
+import pytest
+
+from simplex_deform.core import deformer as deformer_module
+from simplex_deform.core import metrics, shapes
+from simplex_deform.core.deformer import bind
+from simplex_deform.core.skeleton import Skeleton
+from simplex_deform.core.targets import DEFAULT_JOINT_BLEND, DEFAULT_TWIST, TargetSettings
+
+from helpers import joint_rotation
+
+DEFAULTS = dict(twist=DEFAULT_TWIST, joint_blend=DEFAULT_JOINT_BLEND)
+X = (1.0, 0.0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def quadruped():
+    c = shapes.quadruped()
+    owner = np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)  # the rig's weights
+    return c, owner, bind(c.vertices, c.triangles, owner, c.skeleton, **DEFAULTS)
+
+
+def _folds(c, x):
+    return metrics.fold_overs(c.vertices, x, c.triangles)
+
+
+POSES = {
+    # A short ankle bone between a long shin and a long foot, bent 90° on all four legs.
+    "short bones 90°": {f"{leg}_ankle.{s}": (X, 90.0) for leg in ("hind", "fore") for s in "LR"},
+    # The chest joint has three children: the neck and both front legs bend at once.
+    "branching joint 90°": {"neck": (X, -90.0), "fore_thigh.L": (X, 90.0),
+                            "fore_thigh.R": (X, -90.0)},
+}
+
+
+@pytest.mark.parametrize("pose", list(POSES))
+def test_the_defaults_fold_no_more_than_lbs_on_the_quadruped(quadruped, pose):
+    c, owner, ours = quadruped
+    transforms = shapes.pose_transforms(c.skeleton, c.names, POSES[pose])
+    lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
+    x = ours.deform(transforms)
+    assert _folds(c, lbs) > 0  # the pose is hard: LBS folds here
+    assert _folds(c, x) <= _folds(c, lbs)
+    assert metrics.area_ratios(c.vertices, x, c.triangles).min() > \
+        metrics.area_ratios(c.vertices, lbs, c.triangles).min()
+
+
+def test_the_quadruped_is_one_closed_skin(quadruped):
+    c, owner, _ = quadruped
+    pairs = metrics.edge_face_pairs(c.triangles)
+    assert 2 * len(pairs) == 3 * len(c.triangles)  # every edge has two faces
+    assert metrics.volume(c.vertices, c.triangles) > 0  # outward normals
+    chest = c.names.index("chest")
+    assert np.count_nonzero(c.skeleton.parents == chest) >= 3
+    lengths = dict(zip(c.names, c.skeleton.lengths, strict=True))
+    assert lengths["hind_ankle.L"] < 0.5 * min(lengths["hind_shin.L"], lengths["hind_foot.L"])
+
+
+def _thick_limb():
+    """A tube of radius 0.5 over a long, a short (0.2) and a long bone: thicker than the
+    middle bone is long."""
+    v, t = shapes.tube(rings=89, sides=32, radius=0.5, length=2.2)
+    sk = Skeleton(np.array([[0, 0, 0], [0, 0, 1.0], [0, 0, 1.2]]),
+                  np.array([[0, 0, 1.0], [0, 0, 1.2], [0, 0, 2.2]]), np.array([-1, 0, 1]))
+    return v, t, sk, shapes.nearest_bone_owner(v, t, sk)
+
+
+def _bind(monkeypatch, band, *args, **kw):
+    monkeypatch.setattr(deformer_module, "TargetSettings",
+                        lambda **k: TargetSettings(band=band, **k))
+    return bind(*args, **kw)
+
+
+def test_a_band_too_narrow_for_the_limb_is_widened(monkeypatch):
+    v, t, sk, owner = _thick_limb()
+    pose = joint_rotation(3, 2, X, 90.0, (0, 0, 1.2))  # the short bone's far joint, 90°
+    limb = _bind(monkeypatch, "limb", v, t, owner, sk, **DEFAULTS)
+    # The band follows the radius (0.5), not the short bone (0.2): it spills past the bone.
+    assert np.all(limb.drivers.band_radius == pytest.approx(0.5, rel=0.05))
+    assert np.all(limb.drivers.band_width >= 2 * 0.5)
+    x = limb.deform(pose)
+    assert metrics.fold_overs(v, x, t) == 0
+    assert metrics.area_ratios(v, x, t).min() >= 0.2
+    # The band measured in bone lengths (before issue 11) is narrower than rΔ and folds.
+    bone = _bind(monkeypatch, "bone", v, t, owner, sk, twist=True, joint_blend=0.5)
+    xb = bone.deform(pose)
+    assert metrics.fold_overs(v, xb, t) > 0
+    assert metrics.area_ratios(v, xb, t).min() < 0.2
+
+
+def test_a_rigid_piece_spanning_nothing_is_not_twisted():
+    skin_v, skin_t = shapes.tube(rings=41, sides=24)
+    shell_v, shell_t = shapes.tube(rings=11, sides=12, radius=0.4, length=0.6)
+    shell_v = shell_v + [0.0, 0.0, 1.2]  # a rigid shell around the forearm
+    v = np.concatenate([skin_v, shell_v])
+    t = np.concatenate([skin_t, shell_t + len(skin_v)])
+    sk = shapes.chain_skeleton(2)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    owner[len(skin_t):] = 1
+    pose = joint_rotation(2, 1, (0, 0, 1), 150.0, (0, 0, 1))
+    x = bind(v, t, owner, sk, **DEFAULTS).deform(pose)
+    shell = x[len(skin_v):]
+    rigid = shell_v @ pose[1, :, :3].T + pose[1, :, 3]
+    assert np.abs(shell - rigid).max() < 1e-9
+    # The skin spanning the joint is twisted progressively (it keeps its cross-section).
+    ring = x[30 * 24:31 * 24]  # the ring half-way along the child bone (z = 1.5)
+    angle = np.degrees(np.arctan2(ring[0, 1] - ring[:, 1].mean(), ring[0, 0] - ring[:, 0].mean()))
+    assert 60.0 < angle < 90.0  # 150° spread over the bone: 75° half-way
