@@ -1,86 +1,217 @@
-"""`bench --quality`: Simplex Deform against Blender's Armature modifier (linear blend skinning
-and "Preserve Volume"), same mesh, same pose (DESIGN.md §3). Needs the bpy module."""
+"""`bench --quality`: Simplex Deform against Blender's Armature modifier (linear blend skinning,
+"Preserve Volume" dual quaternions) and the Armature modifier followed by Corrective Smooth,
+same mesh, same pose (DESIGN.md §3). Needs the bpy module.
+
+Rows: a two-bone tube and RiggedSimple (bends, twists), a procedural quadruped (core/shapes.py:
+thick body, a short ankle bone between long ones, joints with three and four children, bends
+of 60–120° at several joints at once), the animations of CesiumMan, Fox and RiggedFigure, and
+RobotExpressive's skinned hands. Simplex Deform is bound through `core.deformer.bind` on the
+arrays the extension reads (scene_data), with ownership from the rig's weights (DESIGN.md
+§1.4), so every variant (also ones the UI does not offer, like the legacy band) is measured the
+same way.
+"""
 
 import json
 import os
 
 import numpy as np
 
-from ..core import metrics
+from ..core import deformer as deformer_module
+from ..core import metrics, shapes
+from ..core import skeleton as skel
 from ..core.mesh import triangulate_polygons
+from ..core.targets import DEFAULT_JOINT_BLEND, TargetSettings
 
-VARIANTS = {  # name: (energy, twist, joint_blend)
-    "SD anchor": ("ANCHOR", False, 0.0),
-    "SD anchor +twist": ("ANCHOR", True, 0.0),
-    "SD anchor +blend": ("ANCHOR", False, 0.3),
-    "SD anchor +twist +blend": ("ANCHOR", True, 0.3),
-    "SD anchor +twist +blend 0.5": ("ANCHOR", True, 0.5),
-    "SD β": ("BETA", False, 0.0),
-    "SD β +twist": ("BETA", True, 0.0),
-    "SD β +blend": ("BETA", False, 0.3),
-    "SD β +twist +blend": ("BETA", True, 0.3),
+DEFAULTS = "SD defaults"
+SD_VARIANTS = {  # name: core.deformer.bind options; "band" picks the legacy bone-length band
+    DEFAULTS: dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND),
+    "SD band 2": dict(energy="anchor", twist=True, joint_blend=2.0),
+    "SD band 4": dict(energy="anchor", twist=True, joint_blend=4.0),
+    "SD no twist": dict(energy="anchor", twist=False, joint_blend=DEFAULT_JOINT_BLEND),
+    "SD β": dict(energy="beta", beta=1.0, twist=True, joint_blend=DEFAULT_JOINT_BLEND),
+    "SD old defaults (0.5 bone)": dict(energy="anchor", twist=True, joint_blend=0.5,
+                                       band="bone"),
+    "SD paper": dict(energy="anchor", twist=False, joint_blend=0.0),
 }
-LBS = {"LBS": False, "DQS (Preserve Volume)": True}
+LBS, DQS, CS = "LBS", "DQS", "LBS + CS"
+BLENDER_METHODS = (LBS, DQS, CS)
+CORRECTIVE_SMOOTH = dict(iterations=10, smooth_type="LENGTH_WEIGHTED", factor=0.5, scale=1.0,
+                         rest_source="ORCO", use_only_smooth=False, use_pin_boundary=False)
 POSES = {"bend 90°": ("bend", 90.0), "bend 135°": ("bend", 135.0),
          "twist 90°": ("twist", 90.0), "twist 180°": ("twist", 180.0)}
-ANIMATED = ("RiggedFigure", "CesiumMan", "Fox")
-PICTURE_METHOD = "SD anchor +twist +blend 0.5"  # the defaults
+ANIMATED = (("CesiumMan", None), ("Fox", None), ("RiggedFigure", None))
+ROBOT_HANDS = ("Hand.L", "Hand.R")
+ROBOT_ACTION = "ThumbsUp"
+FRAME_STEP = 5
+PICTURE_METHODS = (LBS, CS, DEFAULTS)
+
+
+# ---- the Blender layer: every bpy-facing call of the bench is in this section -------------
+
+def _read_case(obj, arm):
+    """(welded mesh arrays, rig arrays, welded weights) of a mesh skinned to an armature."""
+    from ..blender import meshdata, scene_data
+
+    arrays = scene_data.mesh_arrays(obj)
+    rig = scene_data.rig_arrays(obj, arm, points=arrays.vertices)
+    weights = meshdata.vertex_group_weights(obj, rig.names).astype(np.float64)
+    return arrays, rig, weights
+
+
+def _pose_maps(obj, arm, names):
+    """(B, 3, 4) bone maps in the mesh's local space for the current pose (as the extension)."""
+    from ..blender import rig
+
+    to_mesh = skel.space_map(*rig.world_matrices(obj, arm))
+    return skel.blender_transforms(rig.pose_matrices(arm, names), rig.rest_matrices(arm, names),
+                                   to_mesh)
+
+
+def _evaluated_positions(obj):
+    import bpy
+
+    from ..blender.meshdata import vertex_positions
+
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    return vertex_positions(obj.evaluated_get(depsgraph).data)
+
+
+def _import(path):
+    from ..blender.commands import load
+
+    load(path)
+
+
+def _animation_range(arm, scene):
+    from ..blender.commands import animation_range
+
+    return animation_range(arm, scene)
+
+
+def _self_intersections(x, tris):
+    from ..blender.raycast import self_intersections
+
+    return self_intersections(x, tris)
+
+# -------------------------------------------------------------------------------------------
 
 
 class Case:
-    """One mesh object with an armature, its welded triangles and the ways to deform it."""
+    """One skinned mesh object: its welded triangles, the rig's weights, a welded copy with
+    Corrective Smooth after the Armature modifier, and each method's positions."""
 
     def __init__(self, obj, arm):
-        from ..blender import scene_data
-
         self.obj, self.arm = obj, arm
-        arrays = scene_data.mesh_arrays(obj)
+        arrays, self.rig, weights = _read_case(obj, arm)
         corners, starts, totals = arrays.polygons
+        self.polygons = arrays.polygons
         self.tris, _ = triangulate_polygons(corners, starts, totals)
         self.weld = arrays.weld_index
         first = np.full(len(arrays.vertices), -1)
         first[self.weld[::-1]] = np.arange(len(self.weld))[::-1]
         self.representative = first  # one original vertex per welded vertex
         self.rest = arrays.vertices
+        self.weights = weights[first]
+        self.owner = owner_from_weights(self.weights, arrays.polygons, self.rest,
+                                        self.rig.skeleton)
+        self.smooth = None
+        self.deformers = {}
 
     def welded(self, positions):
         return positions[self.representative]
 
-    def use_lbs(self, preserve_volume):
-        from ..blender import output
-
-        for mod in self.obj.modifiers:
-            if mod.type == "ARMATURE":
-                mod.show_viewport = mod.show_render = True
-                mod.use_deform_preserve_volume = preserve_volume
-        live = output.find_modifier(self.obj)
-        if live is not None:
-            live.show_viewport = live.show_render = False
-
-    def use_simplex(self, energy, twist, joint_blend):
-        from ..blender.commands import bind_meshes
-
-        settings = {"energy": energy, "twist": twist, "joint_blend": joint_blend, "beta": 1.0}
-        bind_meshes([self.obj], self.arm, settings, say=lambda line: None)
-
-    def positions(self):
+    def corrective_smooth_copy(self):
+        """A welded copy (remove doubles: Corrective Smooth breaks on split seams) with the
+        Armature modifier and Corrective Smooth (CORRECTIVE_SMOOTH settings) after it."""
+        import bmesh
         import bpy
+        from scipy.spatial import cKDTree
 
+        if self.smooth is not None:
+            return self.smooth
+        copy = self.obj.copy()
+        copy.data = self.obj.data.copy()
+        copy.name = self.obj.name + " (CS)"
+        bpy.context.scene.collection.objects.link(copy)
+        bm = bmesh.new()
+        bm.from_mesh(copy.data)
+        size = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
+        bmesh.ops.remove_doubles(bm, verts=bm.verts, dist=1e-6 * size)
+        bm.to_mesh(copy.data)
+        bm.free()
+        for mod in list(copy.modifiers):
+            if mod.type != "ARMATURE":
+                copy.modifiers.remove(mod)
+        mod = copy.modifiers.new("Corrective Smooth", "CORRECTIVE_SMOOTH")
+        for key, value in CORRECTIVE_SMOOTH.items():
+            setattr(mod, key, value)
         from ..blender.meshdata import vertex_positions
 
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        return self.welded(vertex_positions(self.obj.evaluated_get(depsgraph).data))
+        rest = vertex_positions(copy.data)
+        self.smooth = copy
+        self.smooth_index = cKDTree(rest).query(self.rest)[1]
+        return copy
+
+    def show(self, method):
+        """Make the object that shows `method` the only visible one (pictures)."""
+        objects = [self.obj] + ([self.smooth] if self.smooth else [])
+        for o in objects:
+            o.hide_render = o.hide_viewport = True
+        if method in (LBS, DQS):
+            self.obj.hide_render = self.obj.hide_viewport = False
+        elif method == CS:
+            self.smooth.hide_render = self.smooth.hide_viewport = False
+
+    def use_blender(self, method):
+        for obj in (self.obj, self.corrective_smooth_copy()):
+            for mod in obj.modifiers:
+                if mod.type == "ARMATURE":
+                    mod.show_viewport = mod.show_render = True
+                    mod.use_deform_preserve_volume = method == DQS
+
+    def bind(self, name):
+        if name not in self.deformers:
+            options = dict(SD_VARIANTS[name])
+            band = options.pop("band", "limb")
+            original = deformer_module.TargetSettings
+            deformer_module.TargetSettings = (lambda **k: TargetSettings(band=band, **k))
+            try:
+                self.deformers[name] = deformer_module.bind(
+                    self.rest, self.polygons, self.owner, self.rig.skeleton, **options)
+            finally:
+                deformer_module.TargetSettings = original
+        return self.deformers[name]
+
+    def positions(self, method):
+        if method in (LBS, DQS):
+            return self.welded(_evaluated_positions(self.obj))
+        if method == CS:
+            return _evaluated_positions(self.smooth)[self.smooth_index]
+        return self.bind(method).deform(_pose_maps(self.obj, self.arm, self.rig.names))
+
+
+def owner_from_weights(weights, polygons, rest, skeleton):
+    """Each face's owner: the bone with the largest summed weight over its corners (DESIGN.md
+    §1.4); faces without weight go to the bone nearest their centroid."""
+    corners, starts, totals = polygons
+    summed = np.add.reduceat(weights[corners], starts, axis=0)
+    owner = np.argmax(summed, axis=1)
+    none = summed.max(axis=1) <= 0
+    if none.any():
+        centre = np.add.reduceat(rest[corners], starts, axis=0) / totals[:, None]
+        dist = np.stack([skel.segment_distance(centre[none], h, t)
+                         for h, t in zip(skeleton.heads, skeleton.tails, strict=True)], 1)
+        owner[none] = np.argmin(dist, axis=1)
+    return owner.astype(np.int64)
 
 
 def measure(case, x, joint=None):
-    from ..blender.raycast import self_intersections
-
     rest, tris = case.rest, case.tris
     row = {"volume": metrics.volume_ratio(rest, x, tris),
            "distortion": metrics.distortion(rest, x, tris),
            "min_area": float(metrics.area_ratios(rest, x, tris).min()),
            "folds": metrics.fold_overs(rest, x, tris),
-           "intersections": self_intersections(x, tris)}
+           "intersections": _self_intersections(x, tris)}
     if joint is not None:
         row["ring"] = ring_radius(rest, x, joint)
     return row
@@ -96,6 +227,40 @@ def ring_radius(rest, x, joint):
     r1 = np.linalg.norm(x[ring] - x[ring].mean(axis=0), axis=1).mean()
     return float(r1 / r0)
 
+
+def methods():
+    return list(BLENDER_METHODS) + list(SD_VARIANTS)
+
+
+def evaluate(case, groups, method_names, say=None):
+    """Rows per (group, method): groups are (label, [pose setters], joint or None); a group's
+    row sums fold-overs and self-intersections over its poses and averages the rest."""
+    rows = []
+    for method in method_names:
+        if method in BLENDER_METHODS:
+            case.use_blender(method)
+        for label, setters, joint in groups:
+            per = []
+            for set_pose in setters:
+                set_pose()
+                per.append(measure(case, case.positions(method), joint))
+            row = {"pose": label, "method": method, "frames": len(per),
+                   "volume": float(np.mean([r["volume"] for r in per])),
+                   "volume_min": float(np.min([r["volume"] for r in per])),
+                   "distortion": float(np.mean([r["distortion"] for r in per])),
+                   "min_area": float(np.min([r["min_area"] for r in per])),
+                   "folds": int(np.sum([r["folds"] for r in per])),
+                   "intersections": int(np.sum([r["intersections"] for r in per]))}
+            if joint is not None:
+                row["ring"] = float(np.mean([r["ring"] for r in per]))
+            row["per_frame_volume"] = [r["volume"] for r in per]
+            rows.append(row)
+        if say:
+            say(f"  {method}: done")
+    return rows
+
+
+# ---- cases ---------------------------------------------------------------------------------
 
 def two_bone_tube():
     """A capped tube along Z in [0, 2] (radius 0.25, 40 rings of 32), two connected bones,
@@ -139,8 +304,6 @@ def rigged_simple(path):
     """RiggedSimple with each triangle split in four twice (its weights interpolated)."""
     import bmesh
 
-    from ..blender.commands import import_skinned
-
     obj, arm = import_skinned(path)
     if arm.animation_data is not None:
         arm.animation_data.action = None  # the poses are set by hand
@@ -162,6 +325,21 @@ def rigged_simple(path):
     return obj, arm, child.name, (head, axis / np.linalg.norm(axis)), along_arm
 
 
+def import_skinned(path, mesh_name=None):
+    """Import a rig; keep the named mesh (default: the one with the most vertex groups)."""
+    import bpy
+
+    _import(path)
+    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    obj = bpy.data.objects[mesh_name] if mesh_name else max(meshes,
+                                                             key=lambda o: len(o.vertex_groups))
+    for other in meshes:
+        if other is not obj:
+            bpy.data.objects.remove(other)
+    return obj, arm
+
+
 def set_pose(arm, bone, kind, degrees, segment_axis):
     """Rotate `bone` about the limb's own axis (twist) or a perpendicular one (bend), given in
     armature space: imported bones' local axes need not follow the limb."""
@@ -178,108 +356,200 @@ def set_pose(arm, bone, kind, degrees, segment_axis):
     bpy.context.view_layer.update()
 
 
-def methods(case):
-    """(name, activate) for every method; activate() puts the object in that state."""
-    out = [(name, (lambda p=p: case.use_lbs(p))) for name, p in LBS.items()]
-    out += [(name, (lambda v=v: case.use_simplex(*v))) for name, v in VARIANTS.items()]
-    return out
+def quadruped_objects():
+    """The procedural quadruped (core/shapes.quadruped) as a Blender mesh with its weights as
+    vertex groups, an Armature modifier, and an armature of its bones."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    c = shapes.quadruped()
+    mesh = bpy.data.meshes.new("Quadruped")
+    mesh.from_pydata(c.vertices.tolist(), [], c.triangles.tolist())
+    mesh.update()
+    obj = bpy.data.objects.new("Quadruped", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    data = bpy.data.armatures.new("QuadrupedRig")
+    arm = bpy.data.objects.new("QuadrupedRig", data)
+    bpy.context.scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    sk = c.skeleton
+    edit = []
+    for b, name in enumerate(c.names):
+        eb = data.edit_bones.new(name)
+        eb.head, eb.tail = sk.heads[b].tolist(), sk.tails[b].tolist()
+        p = sk.parents[b]
+        if p >= 0:
+            eb.parent = edit[p]
+            eb.use_connect = bool(np.allclose(sk.heads[b], sk.tails[p]))
+        edit.append(eb)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for b, name in enumerate(c.names):
+        group = obj.vertex_groups.new(name=name)
+        for v in np.nonzero(c.weights[:, b] > 0)[0]:  # bench setup, not a hot path
+            group.add([int(v)], float(c.weights[v, b]), "REPLACE")
+    mod = obj.modifiers.new("Armature", "ARMATURE")
+    mod.object = arm
+    return obj, arm, c
+
+
+def set_creature_pose(arm, creature, pose):
+    """Pose the armature so each bone's rest-to-pose map is core's pose_transforms."""
+    import bpy
+    from mathutils import Matrix
+
+    maps = shapes.pose_transforms(creature.skeleton, creature.names, pose)
+    full = np.tile(np.eye(4), (len(maps), 1, 1))
+    full[:, :3, :] = maps
+    for b, name in enumerate(creature.names):
+        pb = arm.pose.bones[name]
+        rest = np.array(pb.bone.matrix_local)
+        p = creature.skeleton.parents[b]
+        relative = full[b] if p < 0 else np.linalg.inv(full[p]) @ full[b]
+        pb.matrix_basis = Matrix((np.linalg.inv(rest) @ relative @ rest).tolist())
+    bpy.context.view_layer.update()
 
 
 def pose_cases(data_dir):
     yield "tube", two_bone_tube()
-    yield "RiggedSimple", rigged_simple(os.path.join(data_dir, "RiggedSimple.glb"))
+    yield "RiggedSimple ×16", rigged_simple(os.path.join(data_dir, "RiggedSimple.glb"))
 
 
-def run_poses(data_dir, out_dir, say):
+def run_poses(data_dir, out_dir, method_names, say):
     rows = []
     for mesh_name, (obj, arm, bone, joint, along) in pose_cases(data_dir):
+        say(f"{mesh_name}:")
         case = Case(obj, arm)
-        for method, activate in methods(case):
-            activate()
-            for pose_name, (kind, degrees) in POSES.items():
-                set_pose(arm, bone, kind, degrees, along)
-                row = measure(case, case.positions(), joint if kind == "twist" else None)
-                row.update(case=mesh_name, pose=pose_name, method=method)
-                rows.append(row)
-            set_pose(arm, bone, "bend", 0.0, along)
-        if out_dir and mesh_name == "RiggedSimple":
-            pose_pictures(case, bone, along, out_dir, say)
+        groups = [(pose_name, [lambda k=kind, d=degrees, a=arm, b=bone, s=along:
+                               set_pose(a, b, k, d, s)],
+                   joint if kind == "twist" else None)
+                  for pose_name, (kind, degrees) in POSES.items()]
+        for row in evaluate(case, groups, method_names, say):
+            row["case"] = mesh_name
+            rows.append(row)
+        set_pose(arm, bone, "bend", 0.0, along)
     return rows
 
 
-def pose_pictures(case, bone, along, out_dir, say):
-    for pose_name, (kind, degrees) in (("bend135", ("bend", 135.0)),
-                                      ("twist180", ("twist", 180.0))):
-        path = os.path.join(out_dir, f"quality_{pose_name}.png")
-        triptych(case, lambda k=kind, d=degrees: set_pose(case.arm, bone, k, d, along), path)
+def run_quadruped(out_dir, method_names, say):
+    say("quadruped:")
+    obj, arm, creature = quadruped_objects()
+    case = Case(obj, arm)
+    groups = [(name, [lambda p=p: set_creature_pose(arm, creature, p)], None)
+              for name, p in creature.poses.items()]
+    rows = evaluate(case, groups, method_names, say)
+    for row in rows:
+        row["case"] = "quadruped"
+    if out_dir:
+        path = os.path.join(out_dir, "quality_quadruped.png")
+        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses["stride"]),
+                 path, direction=(-1.0, -0.35, -0.1))
         say(f"picture: {path}")
-    set_pose(case.arm, bone, "bend", 0.0, along)
+    return rows
 
 
-def triptych(case, pose, path):
-    """LBS | DQS | Simplex Deform of the same pose, rendered with Workbench side by side."""
+def run_animations(data_dir, out_dir, method_names, say, rigs=ANIMATED):
+    import bpy
+
+    rows, curves = [], {}
+    for rig, mesh_name in rigs:
+        say(f"{rig}:")
+        obj, arm = import_skinned(os.path.join(data_dir, f"{rig}.glb"), mesh_name)
+        rows += _animated_rows(rig, obj, arm, None, method_names, say, out_dir, curves)
+    for hand in ROBOT_HANDS:
+        say(f"RobotExpressive {hand}:")
+        obj, arm = import_skinned(os.path.join(data_dir, "RobotExpressive.glb"), hand)
+        arm.animation_data.action = bpy.data.actions[ROBOT_ACTION]
+        rows += _animated_rows(f"RobotExpressive {hand}", obj, arm, ROBOT_ACTION, method_names,
+                               say, None, curves)
+    if out_dir and "CesiumMan" in curves:
+        plot = os.path.join(out_dir, "quality_cesiumman_volume.png")
+        volume_plot(curves["CesiumMan"], plot)
+        say(f"picture: {plot} (volume ratio over the walk; legend in the README)")
+    return rows
+
+
+def _animated_rows(label, obj, arm, action_name, method_names, say, out_dir, curves):
+    import bpy
+
+    scene = bpy.context.scene
+    action = arm.animation_data.action if arm.animation_data else None
+    start, end = (int(action.frame_range[0]), int(action.frame_range[1])) if action_name \
+        else _animation_range(arm, scene)
+    frames = list(range(start, end + 1, FRAME_STEP))
+    case = Case(obj, arm)
+    name = f"{action.name if action else 'animation'}, every {FRAME_STEP}th frame"
+    groups = [(name, [lambda f=f: scene.frame_set(f) for f in frames], None)]
+    rows = evaluate(case, groups, method_names, say)
+    for row in rows:
+        row["case"] = label
+    if label == "CesiumMan":
+        curves["CesiumMan"] = {r["method"]: (frames, r["per_frame_volume"]) for r in rows}
+        if out_dir:
+            path = os.path.join(out_dir, "quality_cesiumman.png")
+            middle = frames[len(frames) // 2]
+            triptych(case, lambda: scene.frame_set(middle), path)
+            say(f"picture: {path}")
+    return rows
+
+
+def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0)):
+    """LBS | LBS + Corrective Smooth | Simplex Deform (defaults) of one pose, Workbench."""
     import bpy
 
     from ..blender import render
 
     scene = bpy.context.scene
     render.workbench(scene, resolution=(360, 480))
+    shown = _display_copy(case)
     parts = []
-    for k, activate in enumerate((lambda: case.use_lbs(False), lambda: case.use_lbs(True),
-                                  lambda: case.use_simplex(*VARIANTS[PICTURE_METHOD]))):
-        activate()
+    for k, method in enumerate(PICTURE_METHODS):
         pose()
+        if method in BLENDER_METHODS:
+            case.use_blender(method)
+            case.show(method)
+            shown.hide_render = shown.hide_viewport = True
+        else:
+            case.show(None)
+            x = case.positions(method)
+            shown.data.vertices.foreach_set("co", x.astype(np.float32).ravel())
+            shown.data.update()
+            shown.hide_render = shown.hide_viewport = False
+        bpy.context.view_layer.update()
         if k == 0:
-            render.frame_camera(scene, [case.obj], direction=(-1.0, 0.0, 0.0), margin=1.05)
+            render.frame_camera(scene, [case.obj], direction=direction, margin=1.05)
         parts.append(render.render_still(scene, path.replace(".png", f"_{k}.png")))
     render.side_by_side(parts, path)
     for p in parts:
         os.remove(p)
+    case.show(LBS)
+    bpy.data.objects.remove(shown)
 
 
-def run_animations(data_dir, out_dir, say):
+def _display_copy(case):
+    """A plain mesh object of the welded rest mesh (no modifiers), placed like the case's
+    object, to show Simplex Deform's positions."""
     import bpy
 
-    rows, curves = [], {}
-    from ..blender.commands import animation_range, import_skinned
-
-    for rig in ANIMATED:
-        obj, arm = import_skinned(os.path.join(data_dir, f"{rig}.glb"))
-        scene = bpy.context.scene
-        action = arm.animation_data.action if arm.animation_data else None
-        start, end = animation_range(arm, scene)
-        frames = list(range(start, end + 1, 5))
-        case = Case(obj, arm)
-        for method, activate in methods(case):
-            activate()
-            per_frame = []
-            for f in frames:
-                scene.frame_set(f)
-                per_frame.append(measure(case, case.positions()))
-            label = f"{action.name if action else 'animation'}, {len(frames)} frames"
-            rows.append({"case": rig, "pose": label, "method": method,
-                         "volume": float(np.mean([r["volume"] for r in per_frame])),
-                         "volume_min": float(np.min([r["volume"] for r in per_frame])),
-                         "distortion": float(np.mean([r["distortion"] for r in per_frame])),
-                         "min_area": float(np.min([r["min_area"] for r in per_frame])),
-                         "folds": int(np.sum([r["folds"] for r in per_frame])),
-                         "intersections": int(np.sum([r["intersections"] for r in per_frame]))})
-            if rig == "CesiumMan":
-                curves[method] = (frames, [r["volume"] for r in per_frame])
-        if rig == "CesiumMan" and out_dir:
-            middle = frames[len(frames) // 2]
-            path = os.path.join(out_dir, "quality_cesiumman.png")
-            triptych(case, lambda f=middle, s=scene: s.frame_set(f), path)
-            say(f"picture: {path}")
-            plot = os.path.join(out_dir, "quality_cesiumman_volume.png")
-            volume_plot(curves, plot)
-            say(f"picture: {plot} (volume ratio over the walk; legend in the README)")
-    return rows
+    corners, starts, totals = case.polygons
+    faces = [corners[s:s + n].tolist() for s, n in zip(starts, totals, strict=True)]
+    mesh = bpy.data.meshes.new("SD display")
+    mesh.from_pydata(case.rest.tolist(), [], faces)
+    mesh.update()
+    for poly in mesh.polygons:
+        poly.use_smooth = True
+    obj = bpy.data.objects.new("SD display", mesh)
+    obj.matrix_world = case.obj.matrix_world.copy()
+    for slot in case.obj.material_slots:
+        if slot.material is not None:
+            mesh.materials.append(slot.material)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
 
 
-PLOT_COLOURS = {"LBS": (0.85, 0.2, 0.2), "DQS (Preserve Volume)": (0.95, 0.6, 0.1),
-                "SD anchor +twist +blend 0.5": (0.1, 0.45, 0.9), "SD anchor": (0.55, 0.75, 1.0),
-                "SD β +twist +blend": (0.1, 0.65, 0.3)}
+PLOT_COLOURS = {LBS: (0.85, 0.2, 0.2), DQS: (0.95, 0.6, 0.1), CS: (0.6, 0.3, 0.7),
+                DEFAULTS: (0.1, 0.45, 0.9), "SD paper": (0.55, 0.75, 1.0),
+                "SD β": (0.1, 0.65, 0.3)}
 
 
 def volume_plot(curves, path, size=(640, 320)):
@@ -331,12 +601,46 @@ def table(rows):
     return "\n".join(lines)
 
 
-def main(data_dir, out_dir="out", json_path=None, say=print):
+def check_defaults(rows):
+    """The targets of issue 11 per row: the defaults have no more fold-overs and no more
+    self-intersecting pairs than LBS, DQS and LBS + CS, and lower distortion than LBS."""
+    by = {(r["case"], r["pose"], r["method"]): r for r in rows}
+    lines = []
+    for (case, pose, method), ours in by.items():
+        if method != DEFAULTS:
+            continue
+        lost = []
+        for other in BLENDER_METHODS:
+            r = by.get((case, pose, other))
+            if r is None:
+                continue
+            if ours["folds"] > r["folds"]:
+                lost.append(f"folds {ours['folds']} > {other} {r['folds']}")
+            if ours["intersections"] > r["intersections"]:
+                lost.append(f"self-x {ours['intersections']} > {other} {r['intersections']}")
+        lbs = by.get((case, pose, LBS))
+        if lbs and ours["distortion"] >= lbs["distortion"]:
+            lost.append(f"distortion {ours['distortion']:.4f} >= LBS {lbs['distortion']:.4f}")
+        lines.append(f"{case} / {pose}: " + ("; ".join(lost) if lost else "wins"))
+    return "\n".join(lines)
+
+
+def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
+    """only: a subset of "poses", "quadruped", "animations" (None: all)."""
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
-    rows = run_poses(data_dir, out_dir, say)
-    rows += run_animations(data_dir, out_dir, say)
+    names = methods()
+    rows = []
+    if only is None or "poses" in only:
+        rows += run_poses(data_dir, out_dir, names, say)
+    if only is None or "quadruped" in only:
+        rows += run_quadruped(out_dir, names, say)
+    if only is None or "animations" in only:
+        rows += run_animations(data_dir, out_dir, names, say)
+    for r in rows:
+        r.pop("per_frame_volume", None)
     say(table(rows))
+    say(check_defaults(rows))
     if json_path:
         with open(json_path, "w") as f:
             json.dump(rows, f, indent=1)

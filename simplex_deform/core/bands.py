@@ -85,6 +85,9 @@ def surface_graph(vertices, triangles):
     return g + g.T
 
 
+FACE_BLEND = [True]
+
+
 def profile(u):
     """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 on the boundary,
     a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend, band 2 radii: this
@@ -147,6 +150,20 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
         g = dist[point_vertex[pts]]
         inside = g < w
+        if FACE_BLEND[0]:
+            # Every corner of a face touching the band takes the face's mean h: the face's
+            # target is one linear map, so pivoting the blend about the joint adds no shear.
+            faces = np.unique(point_face[pts[inside]])
+            corner = np.nonzero(np.isin(point_face, faces) & (point_vertex >= 0))[0]
+            gc = np.minimum(dist[point_vertex[corner]], w)
+            c_side = anc[p_owner[corner], c]
+            hc = profile(np.where(c_side, 1.0, -1.0) * gc / w)
+            face_h = np.zeros(len(owner))
+            np.add.at(face_h, point_face[corner], hc / 3.0)
+            out_p.append(corner)
+            out_j.append(np.full(len(corner), j))
+            out_h.append(face_h[point_face[corner]])
+            continue
         pts, g = pts[inside], g[inside]
         c_side = anc[p_owner[pts], c]
         u = np.where(c_side, 1.0, -1.0) * g / w

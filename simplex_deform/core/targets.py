@@ -350,7 +350,8 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
         col = {int(j): hs[idx, s] for s, j in enumerate(row[3:]) if j >= 0}
         pts = band[idx]
         # Unique by vertex: points of one vertex in one group have the same map.
-        _, first, back = np.unique(vertex[pts], return_index=True, return_inverse=True)
+        key = pts if bandlib.FACE_BLEND[0] else vertex[pts]
+        _, first, back = np.unique(key, return_index=True, return_inverse=True)
         back = back.reshape(-1)
         uniq = pts[first]
         n = len(uniq)
