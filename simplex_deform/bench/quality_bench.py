@@ -23,14 +23,19 @@ from ..core.mesh import triangulate_polygons
 from ..core.targets import DEFAULT_JOINT_BLEND, TargetSettings
 
 DEFAULTS = "SD defaults"
-SD_VARIANTS = {  # name: core.deformer.bind options; "band" picks the legacy bone-length band
+SD_VARIANTS = {  # name: core.deformer.bind options; "band" and "blend_map" set TargetSettings
+    # fields bind does not take (the legacy bone-length band, how band faces are mapped)
     DEFAULTS: dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND),
     "SD band 2": dict(energy="anchor", twist=True, joint_blend=2.0),
     "SD band 4": dict(energy="anchor", twist=True, joint_blend=4.0),
     "SD no twist": dict(energy="anchor", twist=False, joint_blend=DEFAULT_JOINT_BLEND),
     "SD β": dict(energy="beta", beta=1.0, twist=True, joint_blend=DEFAULT_JOINT_BLEND),
     "SD old defaults (0.5 bone)": dict(energy="anchor", twist=True, joint_blend=0.5,
-                                       band="bone"),
+                                       band="bone", blend_map="joint"),
+    "SD about the bone": dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
+                              blend_map="bone"),
+    "SD pivot at joint": dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
+                              blend_map="joint"),
     "SD paper": dict(energy="anchor", twist=False, joint_blend=0.0),
 }
 LBS, DQS, CS = "LBS", "DQS", "LBS + CS"
@@ -88,10 +93,17 @@ def _animation_range(arm, scene):
     return animation_range(arm, scene)
 
 
-def _self_intersections(x, tris):
-    from ..blender.raycast import self_intersections
+def _overlapping_pairs(x, tris, epsilon=0.0):
+    """(k, 2) pairs i < j of triangles whose boxes and faces overlap (BVHTree.overlap), not
+    counting neighbours that share a vertex (as blender/raycast.self_intersections)."""
+    from mathutils.bvhtree import BVHTree
 
-    return self_intersections(x, tris)
+    tree = BVHTree.FromPolygons(x.tolist(), tris.tolist(), epsilon=epsilon)
+    pairs = np.array(tree.overlap(tree), dtype=np.int64).reshape(-1, 2)
+    pairs = pairs[pairs[:, 0] < pairs[:, 1]]
+    a, b = tris[pairs[:, 0]], tris[pairs[:, 1]]
+    shared = (a[:, :, None] == b[:, None, :]).any(axis=(1, 2))
+    return pairs[~shared]
 
 # -------------------------------------------------------------------------------------------
 
@@ -116,6 +128,14 @@ class Case:
                                         self.rig.skeleton)
         self.smooth = None
         self.deformers = {}
+        self.size = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
+
+    def self_intersections(self, x):
+        """Self-intersecting face pairs of positions x (DESIGN.md §3). Positions are snapped
+        to 1e-9 of the mesh size first: BVHTree.overlap reported faces 0.05 apart on the tube
+        as crossing when a coordinate that is 0 at rest came out of the solve as 4e-14."""
+        step = 1e-9 * self.size
+        return len(_overlapping_pairs(np.round(x / step) * step, self.tris))
 
     def welded(self, positions):
         return positions[self.representative]
@@ -172,9 +192,9 @@ class Case:
     def bind(self, name):
         if name not in self.deformers:
             options = dict(SD_VARIANTS[name])
-            band = options.pop("band", "limb")
+            extra = {k: options.pop(k) for k in ("band", "blend_map") if k in options}
             original = deformer_module.TargetSettings
-            deformer_module.TargetSettings = (lambda **k: TargetSettings(band=band, **k))
+            deformer_module.TargetSettings = (lambda **k: TargetSettings(**extra, **k))
             try:
                 self.deformers[name] = deformer_module.bind(
                     self.rest, self.polygons, self.owner, self.rig.skeleton, **options)
@@ -211,7 +231,7 @@ def measure(case, x, joint=None):
            "distortion": metrics.distortion(rest, x, tris),
            "min_area": float(metrics.area_ratios(rest, x, tris).min()),
            "folds": metrics.fold_overs(rest, x, tris),
-           "intersections": _self_intersections(x, tris)}
+           "intersections": case.self_intersections(x)}
     if joint is not None:
         row["ring"] = ring_radius(rest, x, joint)
     return row

@@ -85,7 +85,7 @@ def surface_graph(vertices, triangles):
     return g + g.T
 
 
-FACE_BLEND = [True]
+REACH = 0.5  # a band side spans at most this fraction of that side's reach
 
 
 def profile(u):
@@ -111,12 +111,15 @@ class BandSamples:
     h: np.ndarray
     radius: np.ndarray  # (J,)
     width: np.ndarray  # (J,)
+    h_face: np.ndarray  # the mean h of the point's face (the map's translation, see targets)
 
 
 def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point_vertex,
-               point_face):
+               point_face, blend_map="face"):
     """The surface band of every joint (module docstring). point_vertex/point_face: the mesh
-    vertex and face of each simplex point (points of other kinds: vertex -1)."""
+    vertex and face of each simplex point (points of other kinds: vertex -1). blend_map (see
+    targets.TargetSettings): "face" gives every corner its face's mean h, "joint" each
+    point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1)."""
     n = len(vertices)
     graph = surface_graph(vertices, triangles)
     anc = ancestor_matrix(skeleton.parents)
@@ -124,7 +127,7 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
     p_piece = piece[point_face]
     radius = np.zeros(joints.count)
     width = np.zeros(joints.count)
-    out_p, out_j, out_h = [], [], []
+    out_p, out_j, out_h, out_hf = [], [], [], []
     for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
         faces_c = np.nonzero(joints.head_joint == j)[0]
         pieces = np.unique(piece[faces_c])
@@ -143,36 +146,53 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
             segment_distance(vertices[boundary], skeleton.heads[c], skeleton.tails[c]),
             segment_distance(vertices[boundary], skeleton.heads[a], skeleton.tails[a]))
         radius[j] = np.median(near)
-        width[j] = w = scale * radius[j]
+        w = scale * radius[j]
         if w <= 0:
             continue
-        dist = dijkstra(graph, directed=False, indices=boundary, min_only=True, limit=w)
+        dist = dijkstra(graph, directed=False, indices=boundary, min_only=True)
+        # The half-width is at most half of either side's reach from the boundary, so the far
+        # half of a limb's end (a foot beyond a short ankle, a head, a tail tip) follows its
+        # bone whole instead of lagging inside a band wider than it; the band stays symmetric
+        # about the boundary, so the bend is where the hard boundary would put it (a lopsided
+        # band moves the bend and the limb's end with it: measured 0.5 of the foot's length).
         pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
-        g = dist[point_vertex[pts]]
-        inside = g < w
-        if FACE_BLEND[0]:
-            # Every corner of a face touching the band takes the face's mean h: the face's
-            # target is one linear map, so pivoting the blend about the joint adds no shear.
-            faces = np.unique(point_face[pts[inside]])
-            corner = np.nonzero(np.isin(point_face, faces) & (point_vertex >= 0))[0]
-            gc = np.minimum(dist[point_vertex[corner]], w)
-            c_side = anc[p_owner[corner], c]
-            hc = profile(np.where(c_side, 1.0, -1.0) * gc / w)
-            face_h = np.zeros(len(owner))
-            np.add.at(face_h, point_face[corner], hc / 3.0)
-            out_p.append(corner)
-            out_j.append(np.full(len(corner), j))
-            out_h.append(face_h[point_face[corner]])
+        c_pts = anc[p_owner[pts], c]
+        g_all = dist[point_vertex[pts]]
+        finite = np.isfinite(g_all)
+        reach_c = g_all[finite & c_pts].max(initial=0.0)
+        reach_a = g_all[finite & ~c_pts].max(initial=0.0)
+        w = min(w, REACH * reach_c, REACH * reach_a)
+        w_c = w_a = width[j] = w
+        if w <= 0:
             continue
-        pts, g = pts[inside], g[inside]
-        c_side = anc[p_owner[pts], c]
-        u = np.where(c_side, 1.0, -1.0) * g / w
-        out_p.append(pts)
-        out_j.append(np.full(len(pts), j))
-        out_h.append(profile(u))
+        g = g_all
+        inside = g < np.where(c_pts, w_c, w_a)
+        # Every corner of a face touching the band: its own h (from its vertex) and the
+        # face's mean h (`blend_map` says which the map's linear part and pivot use).
+        faces = np.unique(point_face[pts[inside]])
+        corner = np.nonzero(np.isin(point_face, faces) & (point_vertex >= 0))[0]
+        c_side = anc[p_owner[corner], c]
+        side_w = np.where(c_side, w_c, w_a)
+        gc = np.minimum(dist[point_vertex[corner]], side_w)
+        hc = profile(np.where(c_side, 1.0, -1.0) * gc / side_w)
+        face_h = np.zeros(len(owner))
+        np.add.at(face_h, point_face[corner], hc / 3.0)
+        out_p.append(corner)
+        out_j.append(np.full(len(corner), j))
+        out_h.append(hc)
+        if blend_map == "bone":
+            # The pivot sits on the owner's bone and moves rigidly with it: 1 on c's side, 0 on
+            # the other (the skin turns about the bone polyline, which keeps its corner).
+            out_hf.append(c_side.astype(np.float64))
+        else:
+            out_hf.append(face_h[point_face[corner]])
     cat = _cat
-    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), cat(out_h, np.float64),
-                       radius, width)
+    h, hf = cat(out_h, np.float64), cat(out_hf, np.float64)
+    if blend_map == "face":
+        h = hf
+    elif blend_map == "joint":
+        hf = h
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, radius, width, hf)
 
 
 def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
@@ -205,8 +225,8 @@ def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
             out_h.append(0.5 + sign * 0.5 * smoothstep(u[inside]))
     cat = _cat
     width = jb * skeleton.lengths[joints.child]
-    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), cat(out_h, np.float64),
-                       width * 0.0, width)
+    h = cat(out_h, np.float64)
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, width * 0.0, width, h)
 
 
 def _cat(xs, dtype):

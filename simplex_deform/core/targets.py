@@ -41,6 +41,7 @@ from .skeleton import bone_depths, segment_distance
 # Legacy blend sides (face_parameters): near the owner's head (neighbour = parent) or tail.
 SIDE_NONE, SIDE_HEAD, SIDE_TAIL = 0, 1, 2
 BANDS = ("limb", "bone")
+BLEND_MAPS = ("face", "bone", "joint")
 # The defaults chosen with `bench --quality` (README, "Defaults and why"): twist spreading on,
 # a band of 3 limb radii on each side of every joint.
 DEFAULT_TWIST = True
@@ -55,8 +56,19 @@ class TargetSettings:
     joint_blend: float = 0.0  # the user's scale on the band (0 = the paper's hard boundary)
     levels: int | None = 16  # samples per twisting bone; None = exact per point
     band: str = "limb"  # "limb": surface band scaled by the local radius; "bone": legacy
+    # How a band face's corners are mapped (driver_transforms), measured (README, "Defaults
+    # and why"): "face": all by the face's mean fraction h (one linear map per face: no fold
+    # from the band's own geometry, but a bend rounds the corner and a limb's end lands short
+    # of its bone); "bone": each point by its own h about its projection on the owner's bone,
+    # which moves rigidly with the bone (the skin turns about the bone polyline: the ends
+    # follow the bones, the inside of a thick bend folds); "joint": each point by its own h
+    # about the joint (before issue 11).
+    blend_map: str = "face"
 
     def __post_init__(self):
+        if self.blend_map not in BLEND_MAPS:
+            raise InvalidInputError(
+                f"blend_map must be one of {BLEND_MAPS}, got {self.blend_map!r}")
         if self.band not in BANDS:
             raise InvalidInputError(f"band must be one of {BANDS}, got {self.band!r}")
         top = LIMB_BLEND_MAX if self.band == "limb" else BONE_BLEND_MAX
@@ -85,6 +97,8 @@ class Drivers:
     step_joint: np.ndarray  # (K, S) joints of the chain, root-most first, -1 = none
     step_h: np.ndarray  # (K, S) the fraction of each joint
     step_twist: np.ndarray  # (K, S) τ: the child's twist after the step, in units of its φ
+    step_h_face: np.ndarray  # (K, S) the fraction at the driver's face (its pivot's map)
+    pivot: np.ndarray  # (K, 3) rest point each step turns the driver about (see driver_transforms)
     joint_parent: np.ndarray  # (J,) effective parent of each joint
     joint_child: np.ndarray  # (J,)
     point_weights: sp.csr_matrix  # (P, K) rows sum to 1
@@ -220,8 +234,15 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
                    settings.levels)
     band = np.nonzero(in_band)[0]
     if len(band):
+        # The pivot of "bone": the point's projection on its owner's bone.
+        c = points[band]
+        b = np.maximum(p_owner[band], 0)
+        along = np.clip(((c - skeleton.heads[b]) * skeleton.axes[b]).sum(axis=1), 0.0,
+                        skeleton.lengths[b])
+        pivot = np.zeros((len(points), 3))
+        pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
         _chain_drivers(table, band, samples, p_owner, p_head, twist, t, piece[point_face],
-                       joints, skeleton, point_vertices(points, 3 * m))
+                       joints, skeleton, pivot, settings)
     return table.drivers(len(points), joints, samples)
 
 
@@ -229,7 +250,7 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
     if settings.joint_blend <= 0.0 or joints.count == 0:
         zero = np.zeros(joints.count)
         return bandlib.BandSamples(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                                   zero, zero)
+                                   zero, zero, np.zeros(0))
     m = len(owner)
     if settings.band == "bone":
         return bandlib.bone_bands(skeleton, owner, joints, settings.joint_blend, t, point_face,
@@ -240,24 +261,28 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
     rest = np.zeros((int(tris.max()) + 1, 3))
     rest[tris.ravel()] = points[:corners]
     return bandlib.limb_bands(rest, tris, owner, piece, skeleton, joints,
-                              settings.joint_blend, vertex, point_face)
+                              settings.joint_blend, vertex, point_face, settings.blend_map)
 
 
 class _DriverTable:
     """Drivers added in blocks (arrays), and the (point, driver, weight) triples."""
 
+    FIELDS = ("base", "base_joint", "base_twist", "step_joint", "step_h", "step_twist",
+              "step_h_face", "pivot")
+
     def __init__(self):
-        self.blocks = []  # (base, base_joint, base_twist, step_joint, step_h, step_tau)
+        self.blocks = []
         self.count = 0
         self.rows, self.cols, self.vals = [], [], []
 
-    def add(self, base, base_joint, base_twist, step_joint=None, step_h=None, step_tau=None):
+    def add(self, base, base_joint, base_twist, steps=None, pivot=None):
+        """steps: (joint, h, τ, h_face) arrays (k, S) each, or None."""
         k = len(base)
-        if step_joint is None:
-            step_joint = np.full((k, 0), -1, np.int64)
-            step_h = step_tau = np.zeros((k, 0))
+        if steps is None:
+            steps = (np.full((k, 0), -1, np.int64),) + (np.zeros((k, 0)),) * 3
+        pivot = np.zeros((k, 3)) if pivot is None else pivot
         self.blocks.append((np.asarray(base, np.int64), np.asarray(base_joint, np.int64),
-                            np.asarray(base_twist, np.float64), step_joint, step_h, step_tau))
+                            np.asarray(base_twist, np.float64)) + tuple(steps) + (pivot,))
         self.count += k
         return np.arange(self.count - k, self.count)
 
@@ -269,24 +294,31 @@ class _DriverTable:
     def drivers(self, n_points, joints, samples):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
 
-        def pad(a, fill):
-            out = np.full((len(a), steps), fill, dtype=a.dtype)
-            out[:, :a.shape[1]] = a
-            return out
+        def column(i, fill=0.0):
+            parts = [b[i] for b in self.blocks]
+            if 3 <= i <= 6:  # step arrays: pad to the longest chain
+                parts = [np.concatenate([a, np.full((len(a), steps - a.shape[1]), fill,
+                                                    dtype=a.dtype)], axis=1) for a in parts]
+            return np.concatenate(parts)
 
-        def cat(i, dtype):
-            return np.concatenate([b[i] for b in self.blocks]) if self.blocks \
-                else np.zeros(0, dtype)
-
-        step = [np.concatenate([pad(b[i], f) for b in self.blocks]) if self.blocks
-                else np.zeros((0, 0)) for i, f in ((3, -1), (4, 0.0), (5, 0.0))]
         weights = sp.csr_matrix(
             (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
             shape=(n_points, self.count))
         weights.eliminate_zeros()
-        return Drivers(cat(0, np.int64), cat(1, np.int64), cat(2, np.float64),
-                       step[0].astype(np.int64), step[1], step[2], joints.parent,
-                       joints.child, weights, samples.radius, samples.width)
+        step_joint, step_h, step_tau, step_hf = column(3, -1), column(4), column(5), column(6)
+        # Drop identity steps (a joint at h = 0 with no twist) and pack the rest to the front,
+        # in order: a frame then evaluates only the steps a driver has.
+        keep = (step_joint >= 0) & ((step_hf > 0) | (step_h > 0) | (step_tau != 0))
+        width = int(keep.sum(axis=1).max()) if len(keep) and keep.size else 0
+        slot = np.cumsum(keep, axis=1) - 1
+        rows = np.nonzero(keep)
+        packed = [np.full((len(keep), width), -1, np.int64)] + \
+            [np.zeros((len(keep), width)) for _ in range(3)]
+        for dst, src in zip(packed, (step_joint, step_h, step_tau, step_hf), strict=True):
+            dst[rows[0], slot[rows]] = src[rows]
+        return Drivers(column(0), column(1), column(2), packed[0], packed[1], packed[2],
+                       packed[3], column(7), joints.parent, joints.child, weights,
+                       samples.radius, samples.width)
 
 
 def _plain_drivers(table, pts, owner, twist_joint, t, levels):
@@ -302,7 +334,7 @@ def _plain_drivers(table, pts, owner, twist_joint, t, levels):
         tt = t[sel]
         sel = pts[sel]
         if j < 0 or b < 0:
-            d = table.add([b], [-1], [0.0])
+            d = table.add(np.array([b]), [-1], [0.0])
             table.link(sel, np.full(len(sel), d[0]), np.ones(len(sel)))
         elif levels is None:
             ids = table.add(np.full(len(sel), b), np.full(len(sel), j), tt - 1.0)
@@ -317,22 +349,31 @@ def _plain_drivers(table, pts, owner, twist_joint, t, levels):
             table.link(sel, ids[lo + 1], w)
 
 
+H_LEVELS = 64  # band fractions h are rounded to 1/64 (a 90° joint: 0.7° at most)
+
+
 def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joints,
-                   skeleton, vertex):
-    """Exact drivers for points inside bands: one per distinct (vertex, chain) (module
-    docstring). Points are grouped by owner, piece and the set of joints whose bands hold
-    them, so each chain's structure is worked out once per group (a few per joint)."""
+                   skeleton, p_pivot, settings):
+    """Drivers for points inside bands (module docstring). Points are grouped by owner, piece
+    and the set of joints whose bands hold them, so each chain's structure is worked out once
+    per group, not per point. Inside a group the fractions h are rounded to H_LEVELS and the
+    spread twist is sampled at `levels` values of t (piecewise-linear, as outside the bands),
+    and equal drivers are shared; with levels=None, or the "bone" map (a pivot per point),
+    every point is its own driver."""
     order = np.lexsort((samples.joint, samples.point))
-    s_point, s_joint, s_h = samples.point[order], samples.joint[order], samples.h[order]
+    s_point, s_joint = samples.point[order], samples.joint[order]
+    s_h, s_hf = samples.h[order], samples.h_face[order]
     starts = np.searchsorted(s_point, band)
     counts = np.searchsorted(s_point, band, side="right") - starts
     width = int(counts.max())
     slots = np.full((len(band), width), -1, dtype=np.int64)
     hs = np.zeros((len(band), width))
+    hfs = np.zeros((len(band), width))
     for s in range(width):
         ok = counts > s
         slots[ok, s] = s_joint[starts[ok] + s]
         hs[ok, s] = s_h[starts[ok] + s]
+        hfs[ok, s] = s_hf[starts[ok] + s]
     anc = bandlib.ancestor_matrix(skeleton.parents)
     child_depth = bone_depths(skeleton.parents)[joints.child]
     # The head joint of (piece, bone): the chain climbs through these.
@@ -347,14 +388,9 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
         o, pc, tw = int(row[0]), int(row[1]), bool(row[2])
         js = [int(x) for x in row[3:] if x >= 0]
         idx = np.nonzero(inverse == g)[0]
-        col = {int(j): hs[idx, s] for s, j in enumerate(row[3:]) if j >= 0}
+        col = {int(j): (hs[idx, s], hfs[idx, s]) for s, j in enumerate(row[3:]) if j >= 0}
         pts = band[idx]
-        # Unique by vertex: points of one vertex in one group have the same map.
-        key = pts if bandlib.FACE_BLEND[0] else vertex[pts]
-        _, first, back = np.unique(key, return_index=True, return_inverse=True)
-        back = back.reshape(-1)
-        uniq = pts[first]
-        n = len(uniq)
+        n = len(pts)
         # The chain climbs from the owner along its effective parents to the parent of the
         # root-most joint whose band holds the point; joints in between are whole (h = 1).
         on_path = [j for j in js if anc[o, joints.child[j]]]
@@ -369,21 +405,53 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
                 j = head_of.get((pc, int(joints.parent[j])), -1)
             path.reverse()
         others = sorted((j for j in js if j not in path), key=lambda j: child_depth[j])
-        plan = [(j, col[j][first] if j in col else np.ones(n),
-                 (t[uniq] if joints.child[j] == o else np.ones(n)) if tw else np.zeros(n))
+        whole = (np.ones(n), np.ones(n))
+        plan = [(j, *col.get(j, whole),
+                 (t[pts] if joints.child[j] == o else np.ones(n)) if tw else np.zeros(n))
                 for j in path]
-        plan += [(j, col[j][first], np.zeros(n)) for j in others]
+        plan += [(j, *col[j], np.zeros(n)) for j in others]
         if path:
             base, base_joint, base_twist = int(joints.parent[path[0]]), -1, np.zeros(n)
         else:
             base = o
             base_joint = head_of.get((pc, o), -1) if tw else -1
-            base_twist = t[uniq] - 1.0 if base_joint >= 0 else np.zeros(n)
-        ids = table.add(np.full(n, base), np.full(n, base_joint), base_twist,
-                        np.array([[j] * n for j, _, _ in plan], np.int64).T.reshape(n, -1),
-                        np.array([h for _, h, _ in plan]).T.reshape(n, -1),
-                        np.array([tau for _, _, tau in plan]).T.reshape(n, -1))
-        table.link(pts, ids[back], np.ones(len(pts)))
+            base_twist = t[pts] - 1.0 if base_joint >= 0 else np.zeros(n)
+        js_arr = np.array([j for j, *_ in plan], np.int64)
+        h = np.array([h for _, h, _, _ in plan]).T.reshape(n, -1)
+        hf = np.array([hf for _, _, hf, _ in plan]).T.reshape(n, -1)
+        tau = np.array([tau for _, _, _, tau in plan]).T.reshape(n, -1)
+        exact = settings.levels is None or settings.blend_map == "bone"
+        if exact:
+            ids = table.add(np.full(n, base), np.full(n, base_joint), base_twist,
+                            (np.tile(js_arr, (n, 1)), h, tau, hf), p_pivot[pts])
+            table.link(pts, ids, np.ones(n))
+            continue
+        h = np.round(h * H_LEVELS) / H_LEVELS
+        hf = np.round(hf * H_LEVELS) / H_LEVELS
+        # Where the twist is spread, τ and the base's twist are t (or t - 1): sample t.
+        spread = (tau != 0).any(axis=1) | (base_twist != 0)
+        t_pt = t[pts]
+        if tw and spread.any():
+            grid = np.linspace(0.0, 1.0, settings.levels)
+            pos = np.interp(t_pt, grid, np.arange(settings.levels))
+            lo = np.minimum(np.floor(pos).astype(np.int64), settings.levels - 2)
+            frac = np.where(spread, pos - lo, 0.0)
+            sample = [np.where(spread, grid[lo], t_pt), np.where(spread, grid[lo + 1], t_pt)]
+            weight = [1.0 - frac, frac]
+        else:
+            sample, weight = [t_pt], [np.ones(n)]
+        owner_step = np.array([joints.child[j] == o and tw for j, *_ in plan], bool)
+        for ts, ws in zip(sample, weight, strict=True):
+            tau_s = np.where(owner_step[None, :], ts[:, None], tau)
+            bt = ts - 1.0 if base_joint >= 0 else np.zeros(n)
+            rows = np.concatenate([h, hf, tau_s, bt[:, None]], axis=1)
+            uniq, first, back = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+            back = back.reshape(-1)
+            k = len(uniq)
+            ids = table.add(np.full(k, base), np.full(k, base_joint), bt[first],
+                            (np.tile(js_arr, (k, 1)), h[first], tau_s[first], hf[first]))
+            keep = ws > 0
+            table.link(pts[keep], ids[back[keep]], ws[keep])
 
 
 def bone_twists(skeleton, transforms):
@@ -445,19 +513,40 @@ def driver_transforms(skeleton, transforms, drivers, settings):
         g_quat = quat_from_matrix(g_rot)
         pivot = skeleton.heads[jc]
         moved = np.einsum("kij,kj->ki", g[:, :3, :3], pivot) + g[:, :3, 3] - pivot
-        ident = np.array([1.0, 0.0, 0.0, 0.0])
-        for s in range(drivers.step_joint.shape[1]):
-            js = drivers.step_joint[idx, s]
-            on = js >= 0
-            if not on.any():
-                continue
+        quantised = settings.levels is not None and settings.blend_map != "bone"
+        if quantised:
+            # h is on a grid of H_LEVELS: G_j^h for every joint and level, once per frame.
+            levels = np.linspace(0.0, 1.0, H_LEVELS + 1)
+            jj = np.repeat(np.arange(len(jc)), H_LEVELS + 1)
+            hh = np.tile(levels, len(jc))
+            lin = _fraction(g_quat[jj], g_stretch[jj], hh)
+            p = pivot[jj]
+            table = _affine(lin, p + hh[:, None] * moved[jj] - np.einsum("kij,kj->ki", lin, p))
+        step_joint = drivers.step_joint[idx]
+        for s in range(step_joint.shape[1]):
+            js = step_joint[:, s]
+            on = np.nonzero(js >= 0)[0]
+            if not len(on):
+                break  # steps are packed to the front (_DriverTable.drivers)
             j = js[on]
-            h = drivers.step_h[idx, s][on]
-            rot = matrix_from_quat(slerp(ident, g_quat[j], h))
-            lin = rot @ (np.eye(3) + h[:, None, None] * (g_stretch[j] - np.eye(3)))
-            p = pivot[j]
-            step = _affine(lin, p + h[:, None] * moved[j] - np.einsum("kij,kj->ki", lin, p))
-            tau = drivers.step_twist[idx, s][on]
+            d = idx[on]
+            hf = drivers.step_h_face[d, s]
+            if quantised:
+                step = table[j * (H_LEVELS + 1) + np.rint(hf * H_LEVELS).astype(np.int64)]
+            else:
+                h = drivers.step_h[d, s]
+                lin = _fraction(g_quat[j], g_stretch[j], h)
+                # The point turns with its own fraction about the driver's pivot q, which
+                # the fraction hf places: S(x) = L_h (x - q) + G^hf(q), G^hf(q) =
+                # L_hf (q - p_j) + p_j + hf d_j. At h = hf this is G^h itself ("face",
+                # "joint"); "bone": q on the owner's bone, hf 0 or 1 (the bone's own side).
+                q = drivers.pivot[d]
+                lin_f = _fraction(g_quat[j], g_stretch[j], hf) if settings.blend_map == "bone" \
+                    else lin
+                p = pivot[j]
+                placed = np.einsum("kij,kj->ki", lin_f, q - p) + p + hf[:, None] * moved[j]
+                step = _affine(lin, placed - np.einsum("kij,kj->ki", lin, q))
+            tau = drivers.step_twist[d, s]
             turn = tau != 0
             if turn.any():
                 step[turn] = step[turn] @ _twist_about(skeleton, jc[j[turn]],
@@ -465,3 +554,10 @@ def driver_transforms(skeleton, transforms, drivers, settings):
             a[on] = a[on] @ step
     out[idx] = a[:, :3, :]
     return out
+
+
+def _fraction(quat, stretch, h):
+    """The linear part of a joint's relative map raised to h: rotation slerped from the
+    identity, stretch interpolated from I."""
+    rot = matrix_from_quat(slerp(np.array([1.0, 0.0, 0.0, 0.0]), quat, h))
+    return rot @ (np.eye(3) + h[:, None, None] * (stretch - np.eye(3)))

@@ -80,7 +80,8 @@ def test_a_band_too_narrow_for_the_limb_is_widened(monkeypatch):
     limb = _bind(monkeypatch, "limb", v, t, owner, sk, **DEFAULTS)
     # The band follows the radius (0.5), not the short bone (0.2): it spills past the bone.
     assert np.all(limb.drivers.band_radius == pytest.approx(0.5, rel=0.05))
-    assert np.all(limb.drivers.band_width >= 2 * 0.5)
+    assert np.all(limb.drivers.band_width >= 0.5)
+    assert np.all(limb.drivers.band_width > 2 * sk.lengths[1])
     x = limb.deform(pose)
     assert metrics.fold_overs(v, x, t) == 0
     assert metrics.area_ratios(v, x, t).min() >= 0.2
