@@ -130,6 +130,17 @@ class Case:
         self.deformers = {}
         self.size = float(np.linalg.norm(np.ptp(self.rest, axis=0)))
 
+    def follow_error(self, x):
+        """How far the vertices the rig gives wholly to one bone (weight > 0.99) are from that
+        bone's rigid placement, mean, in % of the mesh size: does the mesh follow the pose?"""
+        rigid = self.weights.max(axis=1) > 0.99
+        if not rigid.any():
+            return float("nan")
+        maps = _pose_maps(self.obj, self.arm, self.rig.names)
+        bone = np.argmax(self.weights[rigid], axis=1)
+        placed = np.einsum("kij,kj->ki", maps[bone, :, :3], self.rest[rigid]) + maps[bone, :, 3]
+        return float(100 * np.linalg.norm(x[rigid] - placed, axis=1).mean() / self.size)
+
     def self_intersections(self, x):
         """Self-intersecting face pairs of positions x (DESIGN.md §3). Positions are snapped
         to 1e-9 of the mesh size first: BVHTree.overlap reported faces 0.05 apart on the tube
@@ -227,7 +238,7 @@ def owner_from_weights(weights, polygons, rest, skeleton):
 
 def measure(case, x, joint=None):
     rest, tris = case.rest, case.tris
-    row = {"volume": metrics.volume_ratio(rest, x, tris),
+    row = {"follow": case.follow_error(x), "volume": metrics.volume_ratio(rest, x, tris),
            "distortion": metrics.distortion(rest, x, tris),
            "min_area": float(metrics.area_ratios(rest, x, tris).min()),
            "folds": metrics.fold_overs(rest, x, tris),
@@ -269,6 +280,7 @@ def evaluate(case, groups, method_names, say=None):
                    "volume_min": float(np.min([r["volume"] for r in per])),
                    "distortion": float(np.mean([r["distortion"] for r in per])),
                    "min_area": float(np.min([r["min_area"] for r in per])),
+                   "follow": float(np.mean([r["follow"] for r in per])),
                    "folds": int(np.sum([r["folds"] for r in per])),
                    "intersections": int(np.sum([r["intersections"] for r in per]))}
             if joint is not None:
@@ -556,8 +568,6 @@ def _display_copy(case):
     mesh = bpy.data.meshes.new("SD display")
     mesh.from_pydata(case.rest.tolist(), [], faces)
     mesh.update()
-    for poly in mesh.polygons:
-        poly.use_smooth = True
     obj = bpy.data.objects.new("SD display", mesh)
     obj.matrix_world = case.obj.matrix_world.copy()
     for slot in case.obj.material_slots:
@@ -608,12 +618,13 @@ def volume_plot(curves, path, size=(640, 320)):
     bpy.data.images.remove(out)
 
 
-COLUMNS = ("volume", "distortion", "min_area", "folds", "intersections", "ring")
+COLUMNS = ("volume", "distortion", "min_area", "folds", "intersections", "follow", "ring")
 
 
 def table(rows):
     lines = ["| case | pose | method | volume | distortion | min area | fold-overs "
-             "| self-intersections | ring radius |", "|---|---|---|---|---|---|---|---|---|"]
+             "| self-intersections | off the bones (%) | ring radius |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cells = [f"{r[c]:.3f}" if isinstance(r.get(c), float) else str(r.get(c, "—"))
                  for c in COLUMNS]

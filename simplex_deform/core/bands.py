@@ -85,7 +85,7 @@ def surface_graph(vertices, triangles):
     return g + g.T
 
 
-REACH = 0.5  # a band side spans at most this fraction of that side's reach
+REACH = 1.0  # a band's half-width is at most this fraction of either side's reach
 
 
 def profile(u):
@@ -150,11 +150,12 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         if w <= 0:
             continue
         dist = dijkstra(graph, directed=False, indices=boundary, min_only=True)
-        # The half-width is at most half of either side's reach from the boundary, so the far
-        # half of a limb's end (a foot beyond a short ankle, a head, a tail tip) follows its
-        # bone whole instead of lagging inside a band wider than it; the band stays symmetric
-        # about the boundary, so the bend is where the hard boundary would put it (a lopsided
-        # band moves the bend and the limb's end with it: measured 0.5 of the foot's length).
+        # The half-width is at most either side's reach from the boundary: a band does not
+        # run past the end of a limb (a foot beyond a short ankle, a tail tip). It stays
+        # symmetric about the boundary, so the bend sits where the hard boundary puts it (a
+        # lopsided band moved the quadruped's feet by half a foot's length). Measured on the
+        # quadruped: a cap at half the reach lets the feet land closer to their bones (0.21
+        # against 0.34 from LBS's, ankles 90°) but self-intersects more than DQS (133 > 127).
         pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
         c_pts = anc[p_owner[pts], c]
         g_all = dist[point_vertex[pts]]

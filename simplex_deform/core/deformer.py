@@ -249,9 +249,24 @@ def _target_points(mesh, skeleton, settings):
         nearest = cKDTree(centroids).query(mesh.vertices[orphans])[1]
         point_face = np.concatenate([point_face, nearest])
         points = np.concatenate([points, mesh.vertices[orphans]])
+    # Each piece's anchor candidate follows its bone's own map, not a joint band's blend (a
+    # band reaching it would move the whole piece: issue 11, the quadruped shifted by 0.3).
+    if skeleton is not None and not settings.is_plain:
+        anchors = _piece_anchors(mesh, area, np.unique(mesh.triangle_piece), skeleton)
+        follow[anchors] = len(points) + np.arange(len(anchors))
+        point_face = np.concatenate([point_face, _largest_face(anchors, tris, area)])
+        points = np.concatenate([points, mesh.vertices[anchors]])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
                             piece=mesh.triangle_piece)
     return TargetPoints(drivers, points, follow, orphans)
+
+
+def _largest_face(vertices, tris, area):
+    """The largest incident face of each vertex (for the extra points of anchors)."""
+    best = np.full(int(tris.max()) + 1, -1, dtype=np.int64)
+    order = np.argsort(area)
+    best[tris[order].ravel()] = np.repeat(order, CORNERS)
+    return best[vertices]
 
 
 def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, report):

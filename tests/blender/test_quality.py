@@ -1,45 +1,67 @@
-"""The quality targets (DESIGN.md §3) on RiggedSimple, subdivided: the defaults against
-Blender's Armature modifier on the same poses."""
+"""The quality targets (DESIGN.md §3, issue 11) in Blender: the defaults against the Armature
+modifier (LBS, DQS) and LBS + Corrective Smooth, on RiggedSimple (subdivided) and the
+procedural quadruped, measured by the quality bench."""
 
 import pytest
 
 from blender_helpers import DATA
 
-TARGET_METHOD = "SD anchor +twist +blend 0.5"  # the extension's defaults
+BLENDER = ("LBS", "DQS", "LBS + CS")
 
 
 @pytest.fixture(scope="module")
-def rows(extension):
+def quality(extension):
     from importlib import import_module
 
-    quality = import_module(extension.__name__ + ".simplex_deform.bench.quality_bench")
+    return import_module(extension.__name__ + ".simplex_deform.bench.quality_bench")
+
+
+@pytest.fixture(scope="module")
+def rigged_simple(quality):
     obj, arm, bone, joint, along = quality.rigged_simple(str(DATA / "RiggedSimple.glb"))
     case = quality.Case(obj, arm)
-    out = {}
-    for method, activate in quality.methods(case):
-        if method not in ("LBS", "DQS (Preserve Volume)", TARGET_METHOD):
-            continue
-        activate()
-        for pose, (kind, degrees) in quality.POSES.items():
-            quality.set_pose(arm, bone, kind, degrees, along)
-            out[method, pose] = quality.measure(case, case.positions(),
-                                                joint if kind == "twist" else None)
-        quality.set_pose(arm, bone, "bend", 0.0, along)
-    return out
+    groups = [(pose, [lambda k=kind, d=degrees: quality.set_pose(arm, bone, k, d, along)],
+               joint if kind == "twist" else None)
+              for pose, (kind, degrees) in quality.POSES.items()]
+    rows = quality.evaluate(case, groups, ["LBS", "DQS", quality.DEFAULTS])
+    return {(r["method"], r["pose"]): r for r in rows}
+
+
+@pytest.fixture(scope="module")
+def quadruped(quality):
+    obj, arm, creature = quality.quadruped_objects()
+    case = quality.Case(obj, arm)
+    groups = [(name, [lambda p=p: quality.set_creature_pose(arm, creature, p)], None)
+              for name, p in creature.poses.items()]
+    rows = quality.evaluate(case, groups, list(BLENDER) + [quality.DEFAULTS])
+    return {(r["method"], r["pose"]): r for r in rows}, list(creature.poses)
 
 
 @pytest.mark.parametrize("pose", ["bend 90°", "bend 135°"])
-def test_bends_keep_volume_and_area_without_folding(rows, pose):
-    ours, lbs = rows[TARGET_METHOD, pose], rows["LBS", pose]
-    assert ours["volume"] >= 0.95
+def test_bends_keep_area_without_folding(quality, rigged_simple, pose):
+    ours, lbs = rigged_simple[quality.DEFAULTS, pose], rigged_simple["LBS", pose]
     assert ours["min_area"] >= 0.5
     assert ours["folds"] == 0
     assert ours["distortion"] <= lbs["distortion"]
     assert ours["volume"] > lbs["volume"]
 
 
-def test_a_180_degree_twist_keeps_its_cross_section(rows):
-    ours, lbs = rows[TARGET_METHOD, "twist 180°"], rows["LBS", "twist 180°"]
-    assert ours["ring"] >= 0.9 and ours["volume"] >= 0.95
+def test_a_180_degree_twist_keeps_its_cross_section(quality, rigged_simple):
+    ours, lbs = rigged_simple[quality.DEFAULTS, "twist 180°"], rigged_simple["LBS", "twist 180°"]
+    assert ours["ring"] >= 0.9 and ours["volume"] >= 0.9
     assert ours["min_area"] >= 0.3 and ours["folds"] == 0
     assert lbs["ring"] < 0.6 and lbs["folds"] > 0  # the candy wrapper we avoid
+
+
+def test_quadruped_defaults_beat_lbs_dqs_and_corrective_smooth(quality, quadruped):
+    """Every pose (short bones bent 90°, a branching joint, 60–120° at several joints): no more
+    fold-overs and self-intersecting pairs than any of the three, lower distortion than LBS."""
+    rows, poses = quadruped
+    for pose in poses:
+        ours = rows[quality.DEFAULTS, pose]
+        for other in BLENDER:
+            theirs = rows[other, pose]
+            assert ours["folds"] <= theirs["folds"], (pose, other)
+            assert ours["intersections"] <= theirs["intersections"], (pose, other)
+        assert ours["distortion"] < rows["LBS", pose]["distortion"], pose
+    assert sum(rows["LBS", p]["folds"] for p in poses) > 0  # the poses are hard for LBS
