@@ -568,6 +568,9 @@ def _display_copy(case):
     mesh = bpy.data.meshes.new("SD display")
     mesh.from_pydata(case.rest.tolist(), [], faces)
     mesh.update()
+    smooth = np.zeros(len(mesh.polygons), bool)  # shaded like the original (same faces)
+    case.obj.data.polygons.foreach_get("use_smooth", smooth)
+    mesh.polygons.foreach_set("use_smooth", smooth)
     obj = bpy.data.objects.new("SD display", mesh)
     obj.matrix_world = case.obj.matrix_world.copy()
     for slot in case.obj.material_slots:

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from .skeleton import bone_depths, segment_distance
+from .skeleton import segment_distance
 
 
 @dataclass(frozen=True)
@@ -232,8 +232,3 @@ def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
 
 def _cat(xs, dtype):
     return np.concatenate(xs).astype(dtype) if xs else np.zeros(0, dtype)
-
-
-def chain_order(skeleton):
-    """Depth of every bone (steps are applied root-most first)."""
-    return bone_depths(skeleton.parents)
