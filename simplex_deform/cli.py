@@ -14,7 +14,7 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
 # checks they agree): the command line refuses a value outside instead of clamping it.
-RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5)}
+RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0)}
 
 
 def in_range(name):
@@ -72,7 +72,13 @@ def parser():
     bind.add_argument("--twist", action=argparse.BooleanOptionalAction, default=None,
                       help="twist spreading (default on)")
     bind.add_argument("--joint-blend", type=in_range("joint_blend"),
-                      help="joint blend band, 0 to 0.5 (default 0.5)")
+                      help="joint band of bone lengths: the fraction of the bone, 0 to 0.5 "
+                           "(default 0.5; 0 = the paper's hard boundaries)")
+    bind.add_argument("--band", choices=["bone", "limb"],
+                      help="joint bands by bone length (default) or by limb radius")
+    bind.add_argument("--limb-blend", type=in_range("limb_blend"),
+                      help="joint band of limb radii: its half-width in radii, 0 to 4 "
+                           "(default 3)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
     bake = commands.add_parser("bake", parents=[chatty],
@@ -133,6 +139,7 @@ def _bind_settings(args):
     return {"energy": upper(args.energy), "beta": args.beta, "pin_group": args.pins,
             "pin_target": upper(args.pin_target), "bone_mode": upper(args.bone_mode),
             "twist": args.twist, "joint_blend": args.joint_blend,
+            "band": upper(args.band), "limb_blend": args.limb_blend,
             "ownership": upper(args.ownership)}
 
 

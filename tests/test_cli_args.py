@@ -9,6 +9,7 @@ from simplex_deform import cli
 @pytest.mark.parametrize(("option", "value", "allowed"), [
     ("--joint-blend", "0.9", "0 to 0.5"),
     ("--joint-blend", "-0.1", "0 to 0.5"),
+    ("--limb-blend", "4.5", "0 to 4"),
     ("--beta", "-3", "0 or more"),
     ("--beta", "nan", "0 or more"),
     ("--beta", "inf", "0 or more"),

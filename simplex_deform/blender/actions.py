@@ -98,7 +98,10 @@ def bind_object(obj, progress=None, record_rest=False):
     deformer = core_deformer.bind(
         bound.mesh.vertices, bound.mesh.polygons, owner, skeleton,
         energy=s.energy.lower(), beta=s.beta, pins=bound.pins, pin_drivers=bound.pin_drivers,
-        external_drivers=len(bound.targets), twist=s.twist, joint_blend=s.joint_blend,
+        external_drivers=len(bound.targets), twist=s.twist,
+        **({"band": "bone", "blend_map": "joint", "joint_blend": s.joint_blend}
+           if s.band == "BONE" else
+           {"band": "limb", "blend_map": "face", "joint_blend": s.limb_blend}),
         dim=dim, phi_dtype="float32",  # the output attribute is float32 (DESIGN.md §2)
         progress=lambda f, text: say(0.35 + 0.6 * f, text),
     )

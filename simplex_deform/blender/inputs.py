@@ -163,7 +163,8 @@ class BindInputs:
     fingerprints: dict = field(default_factory=dict)  # part -> digest (registry.py)
 
 
-SETTINGS = ("energy", "beta", "bone_mode", "twist", "joint_blend", "force_3d")
+SETTINGS = ("energy", "beta", "bone_mode", "twist", "band", "joint_blend", "limb_blend",
+            "force_3d")
 
 
 def settings_of(obj):

@@ -109,11 +109,30 @@ class SIMPLEX_PG_settings(PropertyGroup):
         name="Twist Spreading", default=True,
         description="Spread each bone's twist along it instead of at its head (no candy wrapper)",
     )
+    band: EnumProperty(
+        update=_rebind,
+        name="Joint Band",
+        items=[
+            ("BONE", "Bone Length", "Blend over a fraction of each bone's length at a joint; "
+                                    "limbs land where their bones put them"),
+            ("LIMB", "Limb Radius", "Blend over limb radii on the surface from where one "
+                                    "bone's faces meet the next's: fewer folds on thick limbs "
+                                    "and short bones, but bends round and limb ends land a few "
+                                    "percent off their bones, and frames cost more"),
+        ],
+        default="BONE",
+    )
     joint_blend: FloatProperty(
         update=_rebind,
         name="Joint Blend", min=0.0, max=0.5, default=0.5, subtype="FACTOR",
-        description="Blend rotations across each joint over this fraction of the bone length "
-                    "(0 = the paper's hard boundaries)",
+        description="Joint Band Bone Length: blend rotations across each joint over this "
+                    "fraction of the bone length (0 = the paper's hard boundaries)",
+    )
+    limb_blend: FloatProperty(
+        update=_rebind,
+        name="Limb Blend", min=0.0, max=4.0, default=3.0,
+        description="Joint Band Limb Radius: half-width of the blend band at each joint, in "
+                    "radii of the limb there (0 = the paper's hard boundaries)",
     )
     force_3d: BoolProperty(
         update=_rebind,

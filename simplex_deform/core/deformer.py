@@ -107,6 +107,8 @@ def bind(
     external_drivers=0,
     twist=False,
     joint_blend=0.0,
+    band="bone",
+    blend_map="joint",
     levels=16,
     dim=None,
     path="auto",
@@ -126,14 +128,18 @@ def bind(
     for a mesh in a z-plane). solver: the factorisation backend (factor.py), 'auto' = the
     fastest installed. phi_dtype: 'float64', or 'float32' to halve Φ's memory traffic when the
     result is only displayed in float32 (Blender's output attribute); the solve path is always
-    float64. A connected piece whose faces all belong to one bone (and holds no pin) moves
+    float64. band / blend_map: the joint bands (targets.TargetSettings: 'bone', a fraction
+    joint_blend of the bone length, each point turning about the joint; or 'limb', joint_blend
+    limb radii on the surface, one map per band face). A connected piece whose faces all belong
+    to one bone (and holds no pin) moves
     exactly with that bone (DESIGN.md §1.5).
     """
     t_start = time.perf_counter()
     report = BindReport()
     say = progress or (lambda fraction, text: None)
     _check_options(energy, beta, path, phi_dtype)
-    settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), levels=levels)
+    settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), band=band,
+                              blend_map=blend_map, levels=levels)
     mesh = _rest_mesh(vertices, faces, owner, skeleton, dim, report)
     pins, pin_drivers = _check_pins(pins, pin_drivers, len(mesh.vertices), external_drivers)
     if (mesh.owner < 0).all() and not (pin_drivers >= 0).any():
@@ -235,7 +241,7 @@ class TargetPoints:
 
 def _target_points(mesh, skeleton, settings, bone_pins=()):
     """Target points, and which each vertex follows when constrained. A pin that follows its
-    bone follows that bone's own map (plain: no blend, no twist), not the face's target."""
+    bone follows its owner's own map (never a joint band's blend), not the face's target."""
     n, tris = len(mesh.vertices), mesh.triangles
     area = meshlib.triangle_areas(mesh.vertices, tris)
     centroids = mesh.vertices[tris].mean(axis=1)
@@ -252,17 +258,28 @@ def _target_points(mesh, skeleton, settings, bone_pins=()):
         nearest = cKDTree(centroids).query(mesh.vertices[orphans])[1]
         point_face = np.concatenate([point_face, nearest])
         points = np.concatenate([points, mesh.vertices[orphans]])
-    plain = np.zeros(len(points), bool)
+    # Extra points after the corners follow their face owner's own map, never a joint band's
+    # blend: a pin on its bone, and each piece's anchor candidate (a band reaching the anchor
+    # would move the whole piece: issue 11, the quadruped shifted by 0.3).
     bone_pins = np.asarray([v for v in bone_pins if follow[v] < CORNERS * len(tris)], np.int64)
+    if skeleton is not None and not settings.is_plain:
+        anchors = _piece_anchors(mesh, area, np.unique(mesh.triangle_piece), skeleton)
+        bone_pins = np.union1d(bone_pins, anchors)
     if len(bone_pins):
-        face_of = follow[bone_pins] // CORNERS
+        point_face = np.concatenate([point_face, _largest_face(bone_pins, tris, area)])
         follow[bone_pins] = len(points) + np.arange(len(bone_pins))
-        point_face = np.concatenate([point_face, face_of])
         points = np.concatenate([points, mesh.vertices[bone_pins]])
-        plain = np.concatenate([plain, np.ones(len(bone_pins), bool)])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
-                            piece=mesh.triangle_piece, plain_points=plain)
+                            piece=mesh.triangle_piece)
     return TargetPoints(drivers, points, follow, orphans)
+
+
+def _largest_face(vertices, tris, area):
+    """The largest incident face of each vertex (for the extra points of anchors)."""
+    best = np.full(int(tris.max()) + 1, -1, dtype=np.int64)
+    order = np.argsort(area)
+    best[tris[order].ravel()] = np.repeat(order, CORNERS)
+    return best[vertices]
 
 
 def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, report):

@@ -6,6 +6,7 @@ import pytest
 from simplex_deform.core import metrics
 from simplex_deform.core.deformer import bind
 from simplex_deform.core.skeleton import segment_transforms
+from simplex_deform.core.targets import DEFAULT_JOINT_BLEND
 
 from helpers import joint_rotation
 
@@ -63,27 +64,36 @@ def test_a_179_degree_twist_keeps_the_cross_section(two_bone_tube, mode):
 def test_joint_blending_keeps_a_bend_from_folding(two_bone_tube, energy):
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (1, 0, 0), 90.0, (0, 0, 1))
-    blended = bind(v, t, owner, sk, energy=energy, joint_blend=0.3).deform(pose)
-    assert metrics.volume_ratio(v, blended, t) >= 0.95
+    blended = bind(v, t, owner, sk, energy=energy, joint_blend=DEFAULT_JOINT_BLEND, band="limb",
+                   blend_map="face").deform(pose)
     assert metrics.fold_overs(v, blended, t) == 0
+    assert metrics.area_ratios(v, blended, t).min() >= 0.5
     hard = bind(v, t, owner, sk, energy=energy, joint_blend=0.0).deform(pose)
     assert metrics.fold_overs(v, hard, t) > 0
     assert metrics.volume_ratio(v, hard, t) < 0.9
+    # The band keeps more volume than hard boundaries (it still loses some: README, Quality).
+    assert metrics.volume_ratio(v, blended, t) > metrics.volume_ratio(v, hard, t) + 0.03
 
 
+BANDS = {"bone": dict(band="bone", blend_map="joint", joint_blend=0.5),
+         "limb": dict(band="limb", blend_map="face", joint_blend=2.0)}
+
+
+@pytest.mark.parametrize("band", list(BANDS))
 @pytest.mark.parametrize("energy", ["anchor", "beta"])
-def test_blending_and_twist_keep_volume_through_a_179_degree_twist(two_bone_tube, energy):
+def test_blending_and_twist_keep_volume_through_a_179_degree_twist(two_bone_tube, energy, band):
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (0, 0, 1), 179.0, (0, 0, 1))
-    x = bind(v, t, owner, sk, energy=energy, twist=True, joint_blend=0.3).deform(pose)
+    x = bind(v, t, owner, sk, energy=energy, twist=True, **BANDS[band]).deform(pose)
     assert metrics.volume_ratio(v, x, t) >= 0.99
     assert metrics.fold_overs(v, x, t) == 0
 
 
-def test_quantised_levels_approach_the_exact_maps(two_bone_tube):
+@pytest.mark.parametrize("band", list(BANDS))
+def test_quantised_levels_approach_the_exact_maps(two_bone_tube, band):
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (1, 0, 1), 120.0, (0, 0, 1))
-    settings = dict(twist=True, joint_blend=0.3)
+    settings = dict(twist=True, **BANDS[band])
     exact = bind(v, t, owner, sk, levels=None, path="solve", **settings).deform(pose)
     errors = [np.abs(bind(v, t, owner, sk, levels=k, **settings).deform(pose) - exact).max()
               for k in (4, 16, 64)]

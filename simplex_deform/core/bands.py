@@ -1,0 +1,238 @@
+"""Joint bands set by the limb (DESIGN.md §1.2, "The band's width is set by the limb").
+
+A joint is a pair (a, c): bone c and its *effective parent* a, the nearest ancestor owning faces
+of the same connected piece (a bone owning nothing there is skipped, §1.5). The band of a joint
+is measured on the surface, from the boundary between a's and c's regions (the vertices touching
+faces of both), as a geodesic distance g along the mesh edges; its half-width is
+`scale * r`, r the median distance of the boundary from the nearer of the joint's two bones
+(the limb's local radius).
+A point at surface distance g on c's side gets the joint's blend parameter
+h = 1/2 + S(g/w)/2, on the other side 1/2 - S(g/w)/2, S the smoothstep: 1/2 on the boundary
+(continuous across it), flat at the band's edges (`profile`). Because g runs
+over the surface, a band wider than a short bone spills into the bones beyond it, and at a
+branching joint a face is reached only by the boundaries it sits near.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from .skeleton import segment_distance
+
+
+@dataclass(frozen=True)
+class Joints:
+    """Joints between bones of one piece: effective parent, child, rest pivot (child's head)."""
+
+    parent: np.ndarray  # (J,)
+    child: np.ndarray  # (J,)
+    head_joint: np.ndarray  # (faces,) the joint (effective parent, owner) of each face, -1 none
+
+    @property
+    def count(self):
+        return len(self.child)
+
+
+def ancestor_matrix(parents):
+    """(B, B) bool: [b, a] True where a is b or an ancestor of b."""
+    n = len(parents)
+    anc = np.eye(n, dtype=bool)
+    up = np.arange(n)
+    for _ in range(n):
+        up = np.where(up >= 0, parents[np.maximum(up, 0)], -1)
+        ok = up >= 0
+        if not ok.any():
+            break
+        anc[np.nonzero(ok)[0], up[ok]] = True
+    return anc
+
+
+def face_joints(parents, owner, piece):
+    """Joints (effective parent, child) of every piece and each face's head joint."""
+    n_bones = len(parents)
+    owned = owner >= 0
+    keys = np.unique(piece[owned] * n_bones + owner[owned])
+    keyset = set(keys.tolist())
+    eff = np.full(len(keys), -1, dtype=np.int64)
+    for i, key in enumerate(keys.tolist()):  # one per (piece, bone) pair, not per vertex
+        p, b = divmod(key, n_bones)
+        a = parents[b]
+        while a >= 0 and p * n_bones + a not in keyset:
+            a = parents[a]
+        eff[i] = a
+    has = eff >= 0
+    pairs = np.unique(np.stack([eff[has], keys[has] % n_bones], axis=1), axis=0)
+    pairs = pairs.reshape(-1, 2)
+    joint_of_key = np.full(len(keys), -1, dtype=np.int64)
+    if len(pairs):
+        code = eff[has] * n_bones + keys[has] % n_bones
+        joint_of_key[has] = np.searchsorted(pairs[:, 0] * n_bones + pairs[:, 1], code)
+    head = np.full(len(owner), -1, dtype=np.int64)
+    head[owned] = joint_of_key[np.searchsorted(keys, piece[owned] * n_bones + owner[owned])]
+    return Joints(pairs[:, 0].copy(), pairs[:, 1].copy(), head)
+
+
+def surface_graph(vertices, triangles):
+    """Symmetric sparse edge-length graph of the mesh (each edge once)."""
+    e = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    e = np.unique(e, axis=0)
+    w = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+    w = np.maximum(w, 1e-12)  # a zero-length edge would vanish from the sparse graph
+    n = len(vertices)
+    g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    return g + g.T
+
+
+REACH = 1.0  # a band's half-width is at most this fraction of either side's reach
+
+
+def profile(u):
+    """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 on the boundary,
+    a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend, band 2 radii: this
+    keeps 0.47 of the smallest face's area; one smoothstep across the whole band, steepest on
+    the boundary, keeps 0.15.)"""
+    return 0.5 + 0.5 * np.sign(u) * smoothstep(np.abs(u))
+
+
+def smoothstep(u):
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+@dataclass(frozen=True)
+class BandSamples:
+    """(point, joint, h) triples: the points inside each joint's band and their blend
+    parameter; plus each joint's radius and half-width (0 where the regions do not touch)."""
+
+    point: np.ndarray
+    joint: np.ndarray
+    h: np.ndarray
+    radius: np.ndarray  # (J,)
+    width: np.ndarray  # (J,)
+    h_face: np.ndarray  # the mean h of the point's face (the map's translation, see targets)
+
+
+def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point_vertex,
+               point_face, blend_map="face"):
+    """The surface band of every joint (module docstring). point_vertex/point_face: the mesh
+    vertex and face of each simplex point (points of other kinds: vertex -1). blend_map (see
+    targets.TargetSettings): "face" gives every corner its face's mean h, "joint" each
+    point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1)."""
+    n = len(vertices)
+    graph = surface_graph(vertices, triangles)
+    anc = ancestor_matrix(skeleton.parents)
+    p_owner = owner[point_face]
+    p_piece = piece[point_face]
+    radius = np.zeros(joints.count)
+    width = np.zeros(joints.count)
+    out_p, out_j, out_h, out_hf = [], [], [], []
+    for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
+        faces_c = np.nonzero(joints.head_joint == j)[0]
+        pieces = np.unique(piece[faces_c])
+        faces_a = np.nonzero((owner == a) & np.isin(piece, pieces))[0]
+        mark_a = np.zeros(n, bool)
+        mark_a[triangles[faces_a].ravel()] = True
+        mark_c = np.zeros(n, bool)
+        mark_c[triangles[faces_c].ravel()] = True
+        boundary = np.nonzero(mark_a & mark_c)[0]
+        if len(boundary) == 0:
+            continue  # the two regions do not touch: nothing to blend across
+        # The limb's thickness where the regions meet: the boundary's distance from the
+        # nearer of the two bones (a joint sunk inside a body, a tail's or a leg's root,
+        # does not make the band as wide as the body).
+        near = np.minimum(
+            segment_distance(vertices[boundary], skeleton.heads[c], skeleton.tails[c]),
+            segment_distance(vertices[boundary], skeleton.heads[a], skeleton.tails[a]))
+        radius[j] = np.median(near)
+        w = scale * radius[j]
+        if w <= 0:
+            continue
+        dist = dijkstra(graph, directed=False, indices=boundary, min_only=True)
+        # The half-width is at most either side's reach from the boundary: a band does not
+        # run past the end of a limb (a foot beyond a short ankle, a tail tip). It stays
+        # symmetric about the boundary, so the bend sits where the hard boundary puts it (a
+        # lopsided band moved the quadruped's feet by half a foot's length). Measured on the
+        # quadruped: a cap at half the reach lets the feet land closer to their bones (0.21
+        # against 0.34 from LBS's, ankles 90°) but self-intersects more than DQS (133 > 127).
+        pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
+        c_pts = anc[p_owner[pts], c]
+        g_all = dist[point_vertex[pts]]
+        finite = np.isfinite(g_all)
+        reach_c = g_all[finite & c_pts].max(initial=0.0)
+        reach_a = g_all[finite & ~c_pts].max(initial=0.0)
+        w = min(w, REACH * reach_c, REACH * reach_a)
+        w_c = w_a = width[j] = w
+        if w <= 0:
+            continue
+        g = g_all
+        inside = g < np.where(c_pts, w_c, w_a)
+        # Every corner of a face touching the band: its own h (from its vertex) and the
+        # face's mean h (`blend_map` says which the map's linear part and pivot use).
+        faces = np.unique(point_face[pts[inside]])
+        corner = np.nonzero(np.isin(point_face, faces) & (point_vertex >= 0))[0]
+        c_side = anc[p_owner[corner], c]
+        side_w = np.where(c_side, w_c, w_a)
+        gc = np.minimum(dist[point_vertex[corner]], side_w)
+        hc = profile(np.where(c_side, 1.0, -1.0) * gc / side_w)
+        face_h = np.zeros(len(owner))
+        np.add.at(face_h, point_face[corner], hc / 3.0)
+        out_p.append(corner)
+        out_j.append(np.full(len(corner), j))
+        out_h.append(hc)
+        if blend_map == "bone":
+            # The pivot sits on the owner's bone and moves rigidly with it: 1 on c's side, 0 on
+            # the other (the skin turns about the bone polyline, which keeps its corner).
+            out_hf.append(c_side.astype(np.float64))
+        else:
+            out_hf.append(face_h[point_face[corner]])
+    cat = _cat
+    h, hf = cat(out_h, np.float64), cat(out_hf, np.float64)
+    if blend_map == "face":
+        h = hf
+    elif blend_map == "joint":
+        hf = h
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, radius, width, hf)
+
+
+def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
+    """The bone band: a fraction jb of each bone's length on both sides of a connected joint,
+    only between the joint's two bones; a parent's face blends toward its nearest child.
+    point_t is unclipped: a point of one owner lying past the joint (skin weights' regions
+    often reach over it) takes the other side's share by how far past it lies, so h is
+    continuous across the joint plane, not across the owners' boundary (measured, RiggedSimple
+    135° with owners from weights: 40 fold-overs, smallest face 0.26 -> see README)."""
+    p_owner = owner[point_face]
+    connected = skeleton.connected_to_parent()
+    out_p, out_j, out_h = [], [], []
+    nearest_child = {}
+    for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
+        if skeleton.parents[c] != a or not connected[c]:
+            continue
+        kids = [k for k in range(joints.count) if joints.parent[k] == a]
+        if a not in nearest_child:
+            faces = np.nonzero(owner == a)[0]
+            dist = np.stack([segment_distance(centroids[faces], skeleton.heads[joints.child[k]],
+                                              skeleton.tails[joints.child[k]]) for k in kids], 1)
+            best = np.full(len(owner), -1, dtype=np.int64)
+            best[faces] = np.array(kids)[np.argmin(dist, axis=1)]
+            nearest_child[a] = best
+        own_c = np.nonzero((p_owner == c) & (joints.head_joint[point_face] == j))[0]
+        u_c = point_t[own_c] / jb
+        own_a = np.nonzero((p_owner == a) & (nearest_child[a][point_face] == j))[0]
+        u_a = (1.0 - point_t[own_a]) / jb
+        for pts, u, sign in ((own_c, u_c, 1.0), (own_a, u_a, -1.0)):
+            inside = u < 1.0
+            u = np.maximum(u[inside], -1.0)
+            out_p.append(pts[inside])
+            out_j.append(np.full(int(inside.sum()), j))
+            out_h.append(0.5 + sign * 0.5 * np.sign(u) * smoothstep(np.abs(u)))
+    cat = _cat
+    width = jb * skeleton.lengths[joints.child]
+    h = cat(out_h, np.float64)
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, width * 0.0, width, h)
+
+
+def _cat(xs, dtype):
+    return np.concatenate(xs).astype(dtype) if xs else np.zeros(0, dtype)
