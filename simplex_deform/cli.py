@@ -198,7 +198,8 @@ def _run_blender(args, say, warn):
         commands.load(args.input)
         engine = "WORKBENCH" if args.engine == "workbench" else "FILE"
         paths = commands.render_file(args.frames, args.out, engine, say, warn)
-        say(f"wrote {len(paths)} frames to {os.path.abspath(args.out)}")
+        count = "1 frame" if len(paths) == 1 else f"{len(paths)} frames"
+        say(f"wrote {count} to {os.path.abspath(args.out)}")
     return 0
 
 

@@ -27,6 +27,23 @@ def check_bindable(obj):
         raise BindError(f"'{obj.name}' is in Edit Mode: leave Edit Mode to bind")
     if len(obj.data.polygons) == 0:
         raise BindError(f"'{obj.name}' has no faces to deform")
+    arm = obj.simplex_deform.armature
+    why = moves_with_rig(obj, arm) if arm is not None else None
+    if why:
+        raise BindError(f"'{obj.name}' is {why}: there is nothing to bind (binding it would "
+                        "move it twice)")
+
+
+def moves_with_rig(obj, armature):
+    """Why a mesh that no Armature modifier of `armature` deforms already moves with it (or is
+    not part of the character), else None."""
+    if any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers):
+        return None
+    if obj.name_full in custom_shapes(armature):
+        return "a bone display shape"
+    if obj.parent == armature and obj.parent_type == "BONE":
+        return f"parented to bone '{obj.parent_bone}': it already moves rigidly with it"
+    return None
 
 
 @dataclass
@@ -43,8 +60,9 @@ class BindSummary:
     rig_exact: bool = False  # Blender's Armature modifier gives exactly this result
 
     def line(self):
+        pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
         text = (f"bound '{self.name}': {self.faces} faces, {self.bones} bones, "
-                f"{self.pieces} pieces ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
+                f"{pieces} ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
         if self.ownership:
             text += f"; owners: {self.ownership}"
         if self.rig_exact:
@@ -332,15 +350,15 @@ def rig_meshes(armature, scene):
         if obj.type != "MESH":
             continue
         deformed = any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
+        why = moves_with_rig(obj, armature)
         if obj.name_full in shapes:
             left.append((obj, "a bone display shape"))
         elif deformed and len(obj.data.polygons) == 0:
             left.append((obj, "no faces"))
         elif deformed:
             bound.append(obj)
-        elif obj.parent == armature and obj.parent_type == "BONE":
-            left.append((obj, f"parented to bone '{obj.parent_bone}': it already moves "
-                              "rigidly with it"))
+        elif why:
+            left.append((obj, why))
         elif obj.parent == armature:
             left.append((obj, "parented to the armature without an Armature modifier: it "
                               "already moves with it"))

@@ -16,7 +16,8 @@ PC2_MAGIC = b"POINTCACHE2\0"
 def default_path(obj):
     if not bpy.data.filepath:
         raise BakeError("save the .blend first, or give a file path for the point cache")
-    return bpy.path.abspath(f"//{bpy.path.clean_name(obj.name)}.pc2")
+    blend = bpy.path.clean_name(bpy.path.display_name_from_filepath(bpy.data.filepath))
+    return bpy.path.abspath(f"//{blend}_{bpy.path.clean_name(obj.name)}.pc2")
 
 
 PC2_HEADER = np.dtype([("magic", "S12"), ("version", "<i4"), ("points", "<i4"),

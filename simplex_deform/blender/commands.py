@@ -157,7 +157,7 @@ def render_file(frames, out_dir, engine="WORKBENCH", say=print, warn=warn_to_std
         if baked is not None and (start < baked[0] or end > baked[1]):
             warn(f"'{obj.name}' is baked for frames {baked[0]}..{baked[1]} only: frames "
                  f"outside show its first or last baked pose (bake again with --frames "
-                 f"{start}:{end})")
+                 f"{min(start, baked[0])}:{max(end, baked[1])})")
     os.makedirs(out_dir, exist_ok=True)
     if engine == "WORKBENCH":
         render.workbench(scene, resolution=(640, 480))
@@ -168,7 +168,18 @@ def render_file(frames, out_dir, engine="WORKBENCH", say=print, warn=warn_to_std
     scene.render.filepath = os.path.join(os.path.abspath(out_dir), "frame_")
     scene.render.image_settings.file_format = "PNG"
     say(f"rendering frames {start}..{end} with {scene.render.engine}")
-    bpy.ops.render.render(animation=True)
+    total = end - start + 1
+
+    def rendered(scene_, *_args):  # a progress line about every tenth of the shot
+        done = scene_.frame_current - start + 1
+        if done == total or done % max(1, total // 10) == 0:
+            say(f"rendered frame {scene_.frame_current} ({done}/{total})")
+
+    bpy.app.handlers.render_post.append(rendered)
+    try:
+        bpy.ops.render.render(animation=True)
+    finally:
+        bpy.app.handlers.render_post.remove(rendered)
     paths = [scene.render.frame_path(frame=f) for f in range(start, end + 1)]
     missing = [p for p in paths if not os.path.exists(p)]
     if missing:

@@ -192,3 +192,17 @@ def test_a_mesh_of_rigid_parts_keeps_blenders_own_modifier(empty_scene, extensio
     path = str(tmp_path / "parts.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     assert cli.main(["bake", path, "--frames", "1:3"]) == 0
+
+
+def test_a_bone_parented_mesh_is_refused_not_moved_twice(empty_scene, extension, tmp_path):
+    cli = importlib.import_module(extension.__name__ + ".simplex_deform.cli")
+    out = str(tmp_path / "x.blend")
+    code = cli.main(["bind", str(DATA / "RobotExpressive.glb"), "--mesh", "Head", "--out", out])
+    assert code == 1
+    head = bpy.data.objects["Head"]
+    assert not head.simplex_deform.is_bound and not any(m.type == "NODES" for m in head.modifiers)
+    activate(head)
+    head.simplex_deform.armature = bpy.data.objects["RobotArmature"]
+    with pytest.raises(RuntimeError, match="parented to bone 'Head'"):
+        bpy.ops.simplex_deform.bind()
+    assert not head.simplex_deform.is_bound

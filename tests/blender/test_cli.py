@@ -134,7 +134,9 @@ def test_output_is_quiet_unless_verbose(tmp_path, extension):
     assert err == "", err
     code, out, err = run("render", blend, "--frames", "2:2", "--out", tmp_path / "frames")
     assert code == 0, err
-    assert out.splitlines()[0].startswith("rendering frames 2..2") and len(out.splitlines()) == 2
+    lines = out.splitlines()
+    assert lines[0].startswith("rendering frames 2..2") and len(lines) == 3, out
+    assert lines[1] == "rendered frame 2 (1/1)" and lines[2].startswith("wrote 1 frame to ")
     assert err == "", err
     code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend, "--verbose")
     assert code == 0 and "INFO" in out + err and "Saved" in out + err

@@ -153,7 +153,7 @@ def test_bake_plays_back_without_the_extension(empty_scene, extension, tmp_path)
         live[f] = evaluated_positions(obj)
     activate(obj)
     assert bpy.ops.simplex_deform.bake() == {"FINISHED"}
-    assert (tmp_path / f"{obj.name}.pc2").exists()
+    assert (tmp_path / f"shot_{obj.name}.pc2").exists()  # named after the .blend and the mesh
     assert bpy.ops.simplex_deform.bake() == {"FINISHED"}  # again: replaced, not stacked
     assert [m.type for m in obj.modifiers].count("MESH_CACHE") == 1
     size = np.linalg.norm(np.ptp(rest_positions(obj), axis=0))

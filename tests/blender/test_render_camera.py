@@ -63,7 +63,7 @@ def test_render_defaults_to_the_action_and_warns_outside_a_bake(empty_scene, ext
     commands.render_file("9:9", str(tmp_path / "frames"), say=lambda text: None,
                          warn=warnings.append)
     assert len(warnings) == 1 and "baked for frames 1..8" in warnings[0], warnings
-    assert "--frames 9:9" in warnings[0]
+    assert "--frames 1:9" in warnings[0]
     warnings.clear()
     commands.render_file("2:3", str(tmp_path / "frames"), say=lambda text: None,
                          warn=warnings.append)
