@@ -66,13 +66,14 @@ class MeshRig:
     active: np.ndarray  # (B,) bones that may own faces
 
 
-def mesh_rig(obj, armature, points, rig=None, weights_hint=True):
+def mesh_rig(obj, armature, points, rig=None, weights_hint=True, weights=None):
     """Deform bones as segments in the mesh's local space (skeleton_from_joints), and which may
     own faces. With `weights_hint`, a bone whose vertex group on this mesh exists but holds no
-    weight takes no part (imported rigs: glTF root joints, unweighted helpers)."""
+    weight takes no part (imported rigs: glTF root joints, unweighted helpers). `weights` the
+    (n, B) vertex-group weights of the rig's bones when the caller has read them already."""
     rig = rig or read_rig(armature)
     to_mesh = skel.space_map(armature_io.world_matrix(obj), armature_io.world_matrix(armature))
-    hint = ~_empty_groups(obj, rig.names) if weights_hint else None
+    hint = ~_empty_groups(obj, rig.names, weights) if weights_hint else None
     skeleton, active = skel.skeleton_from_joints(
         skel.apply_transform(to_mesh, rig.heads), skel.apply_transform(to_mesh, rig.tails),
         rig.parents, points=points, active=hint,
@@ -80,12 +81,14 @@ def mesh_rig(obj, armature, points, rig=None, weights_hint=True):
     return MeshRig(rig.names, skeleton, active)
 
 
-def _empty_groups(obj, names):
+def _empty_groups(obj, names, weights=None):
     groups = {g.name for g in obj.vertex_groups}
     present = np.array([n in groups for n in names])
     if not present.any():
         return np.zeros(len(names), bool)
-    weighted = mesh_io.vertex_group_weights(obj, names).max(axis=0) > 0
+    if weights is None:
+        weights = mesh_io.vertex_group_weights(obj, names)
+    weighted = weights.max(axis=0) > 0
     return present & ~weighted
 
 
@@ -137,7 +140,7 @@ def read_shape_keys(obj):
                                 f"'{basis.name}': make it relative to the basis")
         offset = mesh_io.block_positions(block, n) - base
         if block.vertex_group:
-            offset *= mesh_io.vertex_group_weights(obj, [block.vertex_group])
+            offset *= mesh_io.vertex_group_weights(obj, [block.vertex_group], bulk=False)
         names.append(block.name)
         offsets.append(offset)
     return ShapeKeyArrays(names, np.stack(offsets))

@@ -29,13 +29,28 @@ def polygons(mesh):
     return corners, starts, totals
 
 
-def vertex_group_weights(obj, names):
+# From this many vertices on, vertex-group weights are read through Geometry Nodes (below):
+# measured on CesiumMan subdivided to 150k vertices, 19 groups: 0.07-0.14 s against 0.5-0.6 s
+# for the Python loop over `vertices[i].groups` (bmesh's deform layer: 0.9 s).
+BULK_WEIGHTS_MIN_VERTICES = 10_000
+_WEIGHT_PREFIX = ".simplex_weight_"
+
+
+def vertex_group_weights(obj, names, bulk=True):
     """(n, len(names)) float32 weights of the object's vertex groups named `names` (0 where the
-    group or the vertex's membership is missing). Bind-time and benchmarks, not per frame."""
+    group or the vertex's membership is missing). Bind-time and benchmarks, not per frame.
+    `bulk`: on a large mesh, read them through a temporary Geometry Nodes evaluation in a scene
+    of its own (the same numbers, several times faster); off for reads from within handlers
+    that run on every depsgraph update."""
     column = {g.index: names.index(g.name) for g in obj.vertex_groups if g.name in names}
     weights = np.zeros((len(obj.data.vertices), len(names)), dtype=np.float32)
     if not column:
         return weights
+    if bulk and len(weights) >= BULK_WEIGHTS_MIN_VERTICES and _bulk_allowed(obj):
+        try:
+            return _weights_by_nodes(obj, names, sorted(column.values()), weights)
+        except (RuntimeError, KeyError, TypeError, AttributeError):
+            weights[:] = 0.0  # an unexpected API change: the loop below is always right
     rows, cols, vals = [], [], []
     for v in obj.data.vertices:
         for g in v.groups:
@@ -46,6 +61,58 @@ def vertex_group_weights(obj, names):
                 vals.append(g.weight)
     weights[rows, cols] = vals
     return weights
+
+
+def _bulk_allowed(obj):
+    import bpy
+
+    return not obj.data.is_editmode and not bpy.app.is_job_running("RENDER")
+
+
+def _weights_by_nodes(obj, names, columns, out):
+    """Vertex groups as FLOAT point attributes of an evaluated copy: a node group storing each
+    group under a private name, on a temporary object sharing the mesh, in a temporary scene
+    (so the file's own depsgraph and its handlers are not involved); everything is removed."""
+    import bpy
+
+    group = bpy.data.node_groups.new(_WEIGHT_PREFIX + "nodes", "GeometryNodeTree")
+    scene = holder = None
+    try:
+        group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+        group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+        geometry = group.nodes.new("NodeGroupInput").outputs[0]
+        for k in columns:
+            read = group.nodes.new("GeometryNodeInputNamedAttribute")
+            read.data_type = "FLOAT"
+            read.inputs["Name"].default_value = names[k]
+            store = group.nodes.new("GeometryNodeStoreNamedAttribute")
+            store.data_type = "FLOAT"
+            store.domain = "POINT"
+            store.inputs["Name"].default_value = f"{_WEIGHT_PREFIX}{k}"
+            group.links.new(geometry, store.inputs["Geometry"])
+            group.links.new(read.outputs["Attribute"], store.inputs["Value"])
+            geometry = store.outputs["Geometry"]
+        group.links.new(geometry, group.nodes.new("NodeGroupOutput").inputs[0])
+        scene = bpy.data.scenes.new(_WEIGHT_PREFIX + "scene")
+        holder = bpy.data.objects.new(_WEIGHT_PREFIX + "object", obj.data)
+        scene.collection.objects.link(holder)
+        holder.modifiers.new("weights", "NODES").node_group = group
+        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+        evaluated = holder.evaluated_get(depsgraph).data
+        if len(evaluated.vertices) != len(out):
+            raise RuntimeError("the evaluated copy has another vertex count")
+        column = np.empty(len(out), dtype=np.float32)
+        for k in columns:
+            evaluated.attributes[f"{_WEIGHT_PREFIX}{k}"].data.foreach_get("value", column)
+            out[:, k] = column
+        return out
+    finally:
+        if holder is not None:
+            bpy.data.objects.remove(holder)
+        if scene is not None:
+            bpy.data.scenes.remove(scene)
+        bpy.data.node_groups.remove(group)
 
 
 def read_face_int(mesh, name):
@@ -95,4 +162,4 @@ def remove_attribute(mesh, name):
 
 def vertex_group_members(obj, name):
     """Indices of the vertices in vertex group `name` with a weight > 0 (empty when missing)."""
-    return np.nonzero(vertex_group_weights(obj, [name])[:, 0] > 0)[0]
+    return np.nonzero(vertex_group_weights(obj, [name], bulk=False)[:, 0] > 0)[0]

@@ -95,13 +95,14 @@ def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, r
     report = OwnershipReport(faces=n_faces)
     owner = np.full(n_faces, -1, dtype=np.int64) if keep is None else keep.copy()
     report.locked = int((owner >= 0).sum())
+    weights = None  # read once, for the owners and the rig's weight hint
     if source in ("AUTO", "WEIGHTS"):
         weights = mesh_io.vertex_group_weights(obj, rig.names)
         from_weights = core_ownership.owners_from_weights(weights, mesh.corners, starts, totals)
         take = (owner < 0) & (from_weights >= 0)
         owner[take] = from_weights[take]
         report.by_weights = int(take.sum())
-    mesh_rig = inputs.mesh_rig(obj, armature, mesh.vertices, rig)
+    mesh_rig = inputs.mesh_rig(obj, armature, mesh.vertices, rig, weights=weights)
     skeleton, active = mesh_rig.skeleton, mesh_rig.active
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     if source in ("AUTO", "GEOMETRY") and (owner < 0).any():
