@@ -93,6 +93,13 @@ class RestMesh:
     def triangle_piece(self):
         return self.piece[self.triangles[:, 0]]
 
+    @property
+    def areas(self):
+        """(m,) rest triangle areas, computed once per bind."""
+        if getattr(self, "_areas", None) is None:
+            self._areas = meshlib.triangle_areas(self.vertices, self.triangles)
+        return self._areas
+
 
 def bind(
     vertices,
@@ -235,7 +242,7 @@ class TargetPoints:
 
 def _target_points(mesh, skeleton, settings):
     n, tris = len(mesh.vertices), mesh.triangles
-    area = meshlib.triangle_areas(mesh.vertices, tris)
+    area = mesh.areas
     centroids = mesh.vertices[tris].mean(axis=1)
     used = np.zeros(n, bool)
     used[tris.ravel()] = True
@@ -279,8 +286,7 @@ def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, repor
     report.rigid_pieces = int(rigid.sum())
     free_pieces = [p for p in with_faces if not pinned[p] and not rigid[p]]
     if free_pieces and energy == "anchor":
-        area = meshlib.triangle_areas(mesh.vertices, mesh.triangles)
-        anchors = _piece_anchors(mesh, area, free_pieces, skeleton)
+        anchors = _piece_anchors(mesh, mesh.areas, free_pieces, skeleton)
         for v in anchors:
             constrained[int(v)] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
@@ -369,7 +375,7 @@ class SimplexDeformer:
         self._stride = self.dim + 1
         self._k_total = self.drivers.count + external_drivers
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(targets.points, self.drivers.point_weights.tocoo())
+        point_map = self._point_map(targets.points, self.drivers.point_weights)
         n_simplex = system.to_rhs.shape[1]
         self._simplex_point_map = point_map[:n_simplex]
         fixed = split.fixed
@@ -386,7 +392,7 @@ class SimplexDeformer:
             shape=(len(fixed), point_map.shape[0]),
         )
         self._fixed_map = (selector @ point_map
-                           + self._point_map(self.rest[fixed], external.tocoo())).tocsr()
+                           + self._point_map(self.rest[fixed], external)).tocsr()
         self._rhs_map = split.reduce(system.to_rhs @ self._simplex_point_map,
                                      self._fixed_map).tocsr()
 
@@ -405,13 +411,19 @@ class SimplexDeformer:
 
     def _point_map(self, points, weights):
         """Sparse (P, stride K) map from θ to the points' positions: row p holds
-        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T'])."""
+        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']). `weights` a
+        (P, K) sparse matrix; built as CSR directly from its CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
-        u = np.concatenate([points[:, :d], np.ones((len(points), 1))], axis=1)
-        vals = (weights.data[:, None] * u[weights.row]).ravel()
-        rows = np.repeat(weights.row, stride)
-        cols = (stride * weights.col[:, None] + np.arange(stride)).ravel()
-        return sp.csr_matrix((vals, (rows, cols)), shape=(len(points), stride * self._k_total))
+        weights = sp.csr_matrix(weights)
+        weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
+        row = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
+        u = np.empty((weights.shape[0], stride))
+        u[:, :d] = points[:, :d]
+        u[:, d] = 1.0
+        vals = (weights.data[:, None] * u[row]).ravel()
+        cols = (stride * weights.indices[:, None] + np.arange(stride)).ravel()
+        return sp.csr_matrix((vals, cols, stride * weights.indptr),
+                             shape=(len(points), stride * self._k_total))
 
     # ---- per frame -------------------------------------------------------------------------
 

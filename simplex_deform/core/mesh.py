@@ -105,10 +105,11 @@ def triangle_areas(vertices, triangles):
 
 def degenerate_triangles(vertices, triangles):
     """Boolean mask of zero-area (or needle) triangles, scale-free."""
-    u = vertices[triangles]
-    edges = np.stack([u[:, 1] - u[:, 0], u[:, 2] - u[:, 1], u[:, 0] - u[:, 2]], axis=1)
-    longest2 = (edges**2).sum(axis=2).max(axis=1)
-    twice_area = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1)
+    u0, u1, u2 = (vertices[triangles[:, k]] for k in range(3))
+    e0, e1, e2 = u1 - u0, u2 - u1, u0 - u2
+    longest2 = np.maximum(np.maximum((e0**2).sum(axis=1), (e1**2).sum(axis=1)),
+                          (e2**2).sum(axis=1))
+    twice_area = np.linalg.norm(np.cross(e0, e1), axis=1)
     return ~(twice_area > DEGENERATE_RATIO * longest2)
 
 
@@ -123,7 +124,12 @@ def vertex_adjacency(n_vertices, triangles):
 
 def connected_components(n_vertices, triangles):
     """(count, label per vertex) of the mesh's edge-connected parts; loose vertices are parts."""
-    return _components(vertex_adjacency(n_vertices, triangles), directed=False)
+    # Each edge once, one direction: csgraph treats it as undirected, and labels follow the
+    # lowest vertex of each part, so this matches the symmetric adjacency (half the entries).
+    tris = np.asarray(triangles, dtype=np.int64)
+    i, j = tris.ravel(), tris[:, [1, 2, 0]].ravel()
+    graph = sp.csr_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n_vertices,) * 2)
+    return _components(graph, directed=False)
 
 
 def bounding_diagonal(vertices):
