@@ -1,12 +1,17 @@
 """`bench --blender`: frame_set time with Simplex Deform against Blender's Armature modifier on
 the same mesh (its own weights), side by side in one run, on CesiumMan as shipped and subdivided;
-and bind time. Needs the bpy module."""
+bind time, the bind's peak memory and the resident size of the binding. Needs the bpy module."""
 
+import ctypes
+import gc
 import time
 
 import numpy as np
+import scipy.sparse as sp
 
 FRAMES = 24
+PASSES = 3  # frame_set passes over the frames; the median over all of them
+BIND_REPEATS = 3  # binds per row (each from scratch); the medians of time and peak
 LEVELS = {"as shipped": 0, "~40k": 2, "~150k": 3}  # times each triangle is split in four
 
 
@@ -33,35 +38,144 @@ def prepare(path, level):
     return obj, arm
 
 
-def time_frames(scene, frames):
-    """Median seconds per frame_set over the frames (after one warm-up pass)."""
+def time_frames(scene, frames, passes=PASSES):
+    """Median seconds per frame_set over `passes` passes over the frames (after one warm-up)."""
     for f in frames[:3]:
         scene.frame_set(f)
     times = []
-    for f in frames:
-        t0 = time.perf_counter()
-        scene.frame_set(f)
-        times.append(time.perf_counter() - t0)
+    for _ in range(passes):
+        for f in frames:
+            t0 = time.perf_counter()
+            scene.frame_set(f)
+            times.append(time.perf_counter() - t0)
     return float(np.median(times))
 
 
+# ---- memory (Linux /proc; None elsewhere) ---------------------------------------------------
+
+def _status_mb(key):
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def _settle():
+    """Collect garbage and hand freed heap back to the system, so resident sizes compare."""
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _reset_peak():
+    """Restart the process's peak resident size (VmHWM) from its current size."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def timed_bind(run):
+    """(seconds, peak MB above the resident size before) of run()."""
+    _settle()
+    before = _status_mb("VmRSS")
+    reset = _reset_peak()
+    t0 = time.perf_counter()
+    run()
+    seconds = time.perf_counter() - t0
+    peak = _status_mb("VmHWM")
+    if not reset or before is None or peak is None:
+        return seconds, None
+    return seconds, peak - before
+
+
+def _nbytes(value):
+    if isinstance(value, np.ndarray):
+        return value.nbytes
+    if sp.issparse(value):
+        if not hasattr(value, "indptr"):
+            value = value.tocsr()
+        return value.data.nbytes + value.indices.nbytes + value.indptr.nbytes
+    return 0
+
+
+def _factor_mb(deformer):
+    """Resident size of the deformer's factor, measured by building it again (cholespy does not
+    report its size)."""
+    from ..core.factor import SparseFactor
+
+    if deformer.split.factor is None:
+        return 0.0
+    _settle()
+    before = _status_mb("VmRSS")
+    again = SparseFactor(deformer.free_matrix, deformer.split.factor.backend)
+    _settle()
+    after = _status_mb("VmRSS")
+    del again
+    return None if before is None else max(after - before, 0.0)
+
+
+def binding_mb(core_bindings):
+    """MB held by bindings (core.binding.MeshBinding): their arrays and sparse maps (Φ, the
+    per-frame maps, K_ff, index arrays) plus each factor; and Φ's share."""
+    seen, arrays, phi, factor = set(), 0, 0, 0.0
+
+    def add(value):
+        nonlocal arrays
+        if id(value) in seen:
+            return
+        seen.add(id(value))
+        arrays += _nbytes(value)
+
+    for b in core_bindings:
+        d = b.deformer
+        for owner in (b, d, d.split, d.drivers):
+            for value in vars(owner).values() if hasattr(owner, "__dict__") else ():
+                add(value)
+        for name in ("owner", "neighbour", "side", "t", "twist", "point_weights"):
+            add(getattr(d.drivers, name))
+        phi += _nbytes(d.phi) if d.phi is not None else 0
+        factor += _factor_mb(d) or 0.0
+    return {"binding_mb": arrays / 2**20 + factor, "phi_mb": phi / 2**20, "factor_mb": factor}
+
+
 SETTINGS = {"defaults": {}, "plain": {"twist": False, "joint_blend": 0.0}}
+
+
+def _bind_repeated(bind, unbind, repeats=BIND_REPEATS):
+    """Bind `repeats` times from scratch (unbinding between); (median s, median peak MB)."""
+    seconds, peaks = [], []
+    for i in range(repeats):
+        if i:
+            unbind()
+        s, peak = timed_bind(bind)
+        seconds.append(s)
+        peaks.append(peak)
+    return float(np.median(seconds)), (None if None in peaks else float(np.median(peaks)))
 
 
 def measure(path, name, level, setting):
     import bpy
 
     obj, arm = prepare(path, level)
-    from ..blender import registry
+    from ..blender import actions, registry
     from ..blender.commands import animation_range, bind_meshes
 
     scene = bpy.context.scene
     start, end = animation_range(arm, scene)
     frames = [int(f) for f in np.linspace(start, end, FRAMES)]  # every frame a new pose
     armature_s = time_frames(scene, frames)
-    t0 = time.perf_counter()
-    bind_meshes([obj], arm, SETTINGS[setting], say=lambda line: None)
-    bind_s = time.perf_counter() - t0
+    bind_s, peak_mb = _bind_repeated(
+        lambda: bind_meshes([obj], arm, SETTINGS[setting], say=lambda line: None),
+        lambda: actions.unbind(obj))
     s = obj.simplex_deform
 
     report = registry.get(obj).deformer.report
@@ -69,23 +183,34 @@ def measure(path, name, level, setting):
     return {"mesh": name, "setting": setting, "vertices": len(obj.data.vertices),
             "faces": len(obj.data.polygons), "armature_ms": 1e3 * armature_s,
             "simplex_ms": 1e3 * simplex_s, "ratio": simplex_s / armature_s,
-            "solve_ms": s.frame_ms, "bind_s": bind_s, "path": report.path,
+            "solve_ms": s.frame_ms, "bind_s": bind_s, "peak_mb": peak_mb,
+            **binding_mb([registry.get(obj).core]), "path": report.path,
             "drivers": report.drivers, "backend": report.backend}
 
 
+def _mb(x):
+    return "—" if x is None else f"{x:.0f}"
+
+
 def main(path, levels=LEVELS, settings=tuple(SETTINGS), say=print):
-    say("| mesh | settings | vertices | Armature modifier ms/frame | Simplex Deform ms/frame "
-        "| ratio | of which solve+write ms | bind s (incl. segmentation) | path | drivers |")
-    say("|---|---|---|---|---|---|---|---|---|---|")
+    """One line per mesh size: the defaults and the plain settings (twist spreading and joint
+    blending off), each measured side by side with its own Armature-modifier run."""
+    say("| CesiumMan | vertices | Armature modifier ms | defaults ms (ratio) | plain ms (ratio) "
+        "| bind s (defaults / plain) | peak MB in bind | binding MB (of which Φ) | path, drivers |")
+    say("|---|---|---|---|---|---|---|---|---|")
     rows = []
     for name, level in levels.items():
-        for setting in settings:
-            row = measure(path, name, level, setting)
-            rows.append(row)
-            say(f"| CesiumMan {row['mesh']} | {setting} | {row['vertices']} "
-                f"| {row['armature_ms']:.2f} | {row['simplex_ms']:.2f} | {row['ratio']:.2f} "
-                f"| {row['solve_ms']:.2f} | {row['bind_s']:.2f} | {row['path']} "
-                f"| {row['drivers']} |")
+        by = {setting: measure(path, name, level, setting) for setting in settings}
+        rows += list(by.values())
+        first = next(iter(by.values()))
+        arm_ms = float(np.median([r["armature_ms"] for r in by.values()]))
+        cells = [f"{r['simplex_ms']:.2f} ({r['ratio']:.1f}×)" for r in by.values()]
+        say(f"| {name} | {first['vertices']:,} | {arm_ms:.2f} | " + " | ".join(cells)
+            + " | " + " / ".join(f"{r['bind_s']:.2f}" for r in by.values())
+            + " | " + " / ".join(_mb(r["peak_mb"]) for r in by.values())
+            + " | " + " / ".join(f"{r['binding_mb']:.0f} ({r['phi_mb']:.0f})"
+                                 for r in by.values())
+            + " | " + ", ".join(f"{r['path']} {r['drivers']}" for r in by.values()) + " |")
     return rows
 
 
@@ -128,7 +253,7 @@ def measure_character(name, data_dir, setting="defaults"):
     the rig deforms bound (the rest of the file as it is)."""
     import bpy
 
-    from ..blender import actions
+    from ..blender import actions, registry
     from ..blender.commands import animation_range
 
     arm = CHARACTERS[name](data_dir)
@@ -137,26 +262,32 @@ def measure_character(name, data_dir, setting="defaults"):
     frames = [int(f) for f in np.linspace(start, end, FRAMES)]
     armature_s = time_frames(scene, frames)
     meshes, left = actions.rig_meshes(arm, scene)
-    t0 = time.perf_counter()
-    actions.bind_meshes(meshes, arm, SETTINGS[setting], say=lambda line: None)
-    bind_s = time.perf_counter() - t0
+    bind_s, peak_mb = _bind_repeated(
+        lambda: actions.bind_meshes(meshes, arm, SETTINGS[setting], say=lambda line: None),
+        lambda: [actions.unbind(o) for o in meshes])
     simplex_s = time_frames(scene, frames)
+    held = binding_mb([registry.get(o).core for o in meshes if registry.get(o) is not None])
     return {"mesh": name, "setting": setting, "meshes": len(meshes), "left_out": len(left),
             "vertices": sum(len(o.data.vertices) for o in meshes),
             "armature_ms": 1e3 * armature_s, "simplex_ms": 1e3 * simplex_s,
-            "ratio": simplex_s / armature_s, "bind_s": bind_s}
+            "ratio": simplex_s / armature_s, "bind_s": bind_s, "peak_mb": peak_mb, **held}
 
 
 def main_characters(data_dir, settings=tuple(SETTINGS), say=print):
-    say("| character | settings | meshes bound (left alone) | vertices bound | Blender ms/frame "
-        "| Simplex Deform ms/frame | ratio | bind s |")
-    say("|---|---|---|---|---|---|---|---|")
+    say("| character | meshes bound (left alone) | vertices bound | Blender ms/frame "
+        "| defaults ms (ratio) | plain ms (ratio) | bind s (defaults / plain) "
+        "| peak MB in bind | binding MB |")
+    say("|---|---|---|---|---|---|---|---|---|")
     rows = []
     for name in CHARACTERS:
-        for setting in settings:
-            row = measure_character(name, data_dir, setting)
-            rows.append(row)
-            say(f"| {name} | {setting} | {row['meshes']} ({row['left_out']}) "
-                f"| {row['vertices']} | {row['armature_ms']:.2f} | {row['simplex_ms']:.2f} "
-                f"| {row['ratio']:.1f} | {row['bind_s']:.2f} |")
+        by = {setting: measure_character(name, data_dir, setting) for setting in settings}
+        rows += list(by.values())
+        first = next(iter(by.values()))
+        arm_ms = float(np.median([r["armature_ms"] for r in by.values()]))
+        cells = [f"{r['simplex_ms']:.2f} ({r['ratio']:.1f}×)" for r in by.values()]
+        say(f"| {name} | {first['meshes']} ({first['left_out']}) | {first['vertices']:,} "
+            f"| {arm_ms:.2f} | " + " | ".join(cells)
+            + " | " + " / ".join(f"{r['bind_s']:.2f}" for r in by.values())
+            + " | " + " / ".join(_mb(r["peak_mb"]) for r in by.values())
+            + " | " + " / ".join(f"{r['binding_mb']:.0f}" for r in by.values()) + " |")
     return rows

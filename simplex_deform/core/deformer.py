@@ -25,6 +25,7 @@ PATHS = ("auto", "solve", "phi")
 PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
 TIMING_REPEATS = 3
+PHI_BLOCK_COLUMNS = 16  # Φ is solved this many columns at a time (build_phi)
 
 
 @dataclass
@@ -377,7 +378,6 @@ class SimplexDeformer:
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
         point_map = self._point_map(targets.points, self.drivers.point_weights)
         n_simplex = system.to_rhs.shape[1]
-        self._simplex_point_map = point_map[:n_simplex]
         fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
         follow = fixed_driver < 0
@@ -393,7 +393,7 @@ class SimplexDeformer:
         )
         self._fixed_map = (selector @ point_map
                            + self._point_map(self.rest[fixed], external)).tocsr()
-        self._rhs_map = split.reduce(system.to_rhs @ self._simplex_point_map,
+        self._rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex],
                                      self._fixed_map).tocsr()
 
     @property
@@ -448,7 +448,12 @@ class SimplexDeformer:
         """Ideal positions (m, d+1, d) of every simplex point under its face's map: the targets
         the energy compares each simplex against (system.py)."""
         theta = self.theta(bone_transforms, external_transforms)
-        return (self._simplex_point_map @ theta).reshape(len(self.triangles), CORNERS, -1)
+        # The simplex points' map is rebuilt here rather than held by every binding (45 MB of
+        # the 150k-vertex CesiumMan's): frames never need it.
+        n_simplex = CORNERS * len(self.triangles)
+        point_map = self._point_map(self.rest[self.triangles].reshape(-1, 3),
+                                    self.drivers.point_weights[:n_simplex])
+        return (point_map @ theta).reshape(len(self.triangles), CORNERS, -1)
 
     def deform(self, bone_transforms=None, external_transforms=None, path=None):
         """Deformed vertex positions (n, 3) for one pose (bone transforms (B, 3|4, 4))."""
@@ -476,13 +481,20 @@ class SimplexDeformer:
         return self.phi_dtype.itemsize * len(self.rest) * self._stride * self._k_total
 
     def build_phi(self):
-        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3)."""
-        phi = np.empty((len(self.rest), self._stride * self._k_total))
-        if len(self.fixed):
-            phi[self.fixed] = self._fixed_map.toarray()
-        if len(self.free):
-            phi[self.free] = self.split.solve_free(self._rhs_map.toarray())
-        self.phi = phi.astype(self.phi_dtype, copy=False)
+        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3), a block of
+        columns at a time straight into Φ's dtype: the bind's peak holds Φ plus one block,
+        not Φ in float64 and the dense right-hand sides besides."""
+        columns = self._stride * self._k_total
+        phi = np.empty((len(self.rest), columns), dtype=self.phi_dtype)
+        fixed_map = self._fixed_map.tocsc()
+        rhs_map = self._rhs_map.tocsc()
+        for start in range(0, columns, PHI_BLOCK_COLUMNS):
+            block = slice(start, min(columns, start + PHI_BLOCK_COLUMNS))
+            if len(self.fixed):
+                phi[self.fixed, block] = fixed_map[:, block].toarray()
+            if len(self.free):
+                phi[self.free, block] = self.split.solve_free(rhs_map[:, block].toarray())
+        self.phi = phi
 
     def choose_path(self, path, phi_memory):
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
