@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 FRAMES = 24
 PASSES = 3  # frame_set passes over the frames; the median over all of them
-BIND_REPEATS = 3  # binds per row (each from scratch); the medians of time and peak
+BIND_REPEATS = 3  # timed binds per row, each from scratch; the median
 LEVELS = {"as shipped": 0, "~40k": 2, "~150k": 3}  # times each triangle is split in four
 
 
@@ -84,17 +84,23 @@ def _reset_peak():
 
 
 def timed_bind(run):
-    """(seconds, peak MB above the resident size before) of run()."""
+    """Seconds of run()."""
+    gc.collect()
+    t0 = time.perf_counter()
+    run()
+    return time.perf_counter() - t0
+
+
+def peak_of(run):
+    """Peak resident MB of run() above the live size before it (the freed heap handed back
+    first, so that what the run reuses is not hidden). Run after the frames are timed:
+    handing the heap back made frames timed just after it slower (page faults)."""
     _settle()
     before = _status_mb("VmRSS")
     reset = _reset_peak()
-    t0 = time.perf_counter()
     run()
-    seconds = time.perf_counter() - t0
     peak = _status_mb("VmHWM")
-    if not reset or before is None or peak is None:
-        return seconds, None
-    return seconds, peak - before
+    return None if not reset or before is None or peak is None else peak - before
 
 
 def _nbytes(value):
@@ -151,15 +157,20 @@ SETTINGS = {"defaults": {}, "plain": {"twist": False, "joint_blend": 0.0}}
 
 
 def _bind_repeated(bind, unbind, repeats=BIND_REPEATS):
-    """Bind `repeats` times from scratch (unbinding between); (median s, median peak MB)."""
-    seconds, peaks = [], []
+    """Bind `repeats` times from scratch (unbinding between); the median seconds."""
+    seconds = []
     for i in range(repeats):
         if i:
             unbind()
-        s, peak = timed_bind(bind)
-        seconds.append(s)
-        peaks.append(peak)
-    return float(np.median(seconds)), (None if None in peaks else float(np.median(peaks)))
+        seconds.append(timed_bind(bind))
+    return float(np.median(seconds))
+
+
+def _bind_memory(bind, unbind, bindings):
+    """After the timings: bind once more from scratch for the peak, then what it holds."""
+    unbind()
+    peak = peak_of(bind)
+    return {"peak_mb": peak, **binding_mb(bindings())}
 
 
 def measure(path, name, level, setting):
@@ -173,18 +184,20 @@ def measure(path, name, level, setting):
     start, end = animation_range(arm, scene)
     frames = [int(f) for f in np.linspace(start, end, FRAMES)]  # every frame a new pose
     armature_s = time_frames(scene, frames)
-    bind_s, peak_mb = _bind_repeated(
-        lambda: bind_meshes([obj], arm, SETTINGS[setting], say=lambda line: None),
-        lambda: actions.unbind(obj))
+    def bind():
+        bind_meshes([obj], arm, SETTINGS[setting], say=lambda line: None)
+
+    bind_s = _bind_repeated(bind, lambda: actions.unbind(obj))
     s = obj.simplex_deform
 
     report = registry.get(obj).deformer.report
     simplex_s = time_frames(scene, frames)
+    solve_ms = s.frame_ms
+    memory = _bind_memory(bind, lambda: actions.unbind(obj), lambda: [registry.get(obj).core])
     return {"mesh": name, "setting": setting, "vertices": len(obj.data.vertices),
             "faces": len(obj.data.polygons), "armature_ms": 1e3 * armature_s,
             "simplex_ms": 1e3 * simplex_s, "ratio": simplex_s / armature_s,
-            "solve_ms": s.frame_ms, "bind_s": bind_s, "peak_mb": peak_mb,
-            **binding_mb([registry.get(obj).core]), "path": report.path,
+            "solve_ms": solve_ms, "bind_s": bind_s, **memory, "path": report.path,
             "drivers": report.drivers, "backend": report.backend}
 
 
@@ -262,15 +275,21 @@ def measure_character(name, data_dir, setting="defaults"):
     frames = [int(f) for f in np.linspace(start, end, FRAMES)]
     armature_s = time_frames(scene, frames)
     meshes, left = actions.rig_meshes(arm, scene)
-    bind_s, peak_mb = _bind_repeated(
-        lambda: actions.bind_meshes(meshes, arm, SETTINGS[setting], say=lambda line: None),
-        lambda: [actions.unbind(o) for o in meshes])
+    def bind():
+        actions.bind_meshes(meshes, arm, SETTINGS[setting], say=lambda line: None)
+
+    def unbind():
+        for o in meshes:
+            actions.unbind(o)
+
+    bind_s = _bind_repeated(bind, unbind)
     simplex_s = time_frames(scene, frames)
-    held = binding_mb([registry.get(o).core for o in meshes if registry.get(o) is not None])
+    memory = _bind_memory(bind, unbind, lambda: [registry.get(o).core for o in meshes
+                                                 if registry.get(o) is not None])
     return {"mesh": name, "setting": setting, "meshes": len(meshes), "left_out": len(left),
             "vertices": sum(len(o.data.vertices) for o in meshes),
             "armature_ms": 1e3 * armature_s, "simplex_ms": 1e3 * simplex_s,
-            "ratio": simplex_s / armature_s, "bind_s": bind_s, "peak_mb": peak_mb, **held}
+            "ratio": simplex_s / armature_s, "bind_s": bind_s, **memory}
 
 
 def main_characters(data_dir, settings=tuple(SETTINGS), say=print):
