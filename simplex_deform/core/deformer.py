@@ -25,6 +25,7 @@ PATHS = ("auto", "solve", "phi")
 PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
 TIMING_REPEATS = 3
+PHI_BLOCK_COLUMNS = 16  # Φ is solved this many columns at a time (build_phi)
 
 
 @dataclass
@@ -92,6 +93,13 @@ class RestMesh:
     @property
     def triangle_piece(self):
         return self.piece[self.triangles[:, 0]]
+
+    @property
+    def areas(self):
+        """(m,) rest triangle areas, computed once per bind."""
+        if getattr(self, "_areas", None) is None:
+            self._areas = meshlib.triangle_areas(self.vertices, self.triangles)
+        return self._areas
 
 
 def bind(
@@ -243,7 +251,7 @@ def _target_points(mesh, skeleton, settings, bone_pins=()):
     """Target points, and which each vertex follows when constrained. A pin that follows its
     bone follows its owner's own map (never a joint band's blend), not the face's target."""
     n, tris = len(mesh.vertices), mesh.triangles
-    area = meshlib.triangle_areas(mesh.vertices, tris)
+    area = mesh.areas
     centroids = mesh.vertices[tris].mean(axis=1)
     used = np.zeros(n, bool)
     used[tris.ravel()] = True
@@ -306,8 +314,7 @@ def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, repor
     report.rigid_pieces = int(rigid.sum())
     free_pieces = [p for p in with_faces if not pinned[p] and not rigid[p]]
     if free_pieces and energy == "anchor":
-        area = meshlib.triangle_areas(mesh.vertices, mesh.triangles)
-        anchors = _piece_anchors(mesh, area, free_pieces, skeleton)
+        anchors = _piece_anchors(mesh, mesh.areas, free_pieces, skeleton)
         for v in anchors:
             constrained[int(v)] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
@@ -396,9 +403,8 @@ class SimplexDeformer:
         self._stride = self.dim + 1
         self._k_total = self.drivers.count + external_drivers
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(targets.points, self.drivers.point_weights.tocoo())
+        point_map = self._point_map(targets.points, self.drivers.point_weights)
         n_simplex = system.to_rhs.shape[1]
-        self._simplex_point_map = point_map[:n_simplex]
         fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
         follow = fixed_driver < 0
@@ -413,8 +419,8 @@ class SimplexDeformer:
             shape=(len(fixed), point_map.shape[0]),
         )
         self._fixed_map = (selector @ point_map
-                           + self._point_map(self.rest[fixed], external.tocoo())).tocsr()
-        self._rhs_map = split.reduce(system.to_rhs @ self._simplex_point_map,
+                           + self._point_map(self.rest[fixed], external)).tocsr()
+        self._rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex],
                                      self._fixed_map).tocsr()
 
     @property
@@ -432,13 +438,19 @@ class SimplexDeformer:
 
     def _point_map(self, points, weights):
         """Sparse (P, stride K) map from θ to the points' positions: row p holds
-        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T'])."""
+        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']). `weights` a
+        (P, K) sparse matrix; built as CSR directly from its CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
-        u = np.concatenate([points[:, :d], np.ones((len(points), 1))], axis=1)
-        vals = (weights.data[:, None] * u[weights.row]).ravel()
-        rows = np.repeat(weights.row, stride)
-        cols = (stride * weights.col[:, None] + np.arange(stride)).ravel()
-        return sp.csr_matrix((vals, (rows, cols)), shape=(len(points), stride * self._k_total))
+        weights = sp.csr_matrix(weights)
+        weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
+        row = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
+        u = np.empty((weights.shape[0], stride))
+        u[:, :d] = points[:, :d]
+        u[:, d] = 1.0
+        vals = (weights.data[:, None] * u[row]).ravel()
+        cols = (stride * weights.indices[:, None] + np.arange(stride)).ravel()
+        return sp.csr_matrix((vals, cols, stride * weights.indptr),
+                             shape=(len(points), stride * self._k_total))
 
     # ---- per frame -------------------------------------------------------------------------
 
@@ -463,7 +475,12 @@ class SimplexDeformer:
         """Ideal positions (m, d+1, d) of every simplex point under its face's map: the targets
         the energy compares each simplex against (system.py)."""
         theta = self.theta(bone_transforms, external_transforms)
-        return (self._simplex_point_map @ theta).reshape(len(self.triangles), CORNERS, -1)
+        # The simplex points' map is rebuilt here rather than held by every binding (45 MB of
+        # the 150k-vertex CesiumMan's): frames never need it.
+        n_simplex = CORNERS * len(self.triangles)
+        point_map = self._point_map(self.rest[self.triangles].reshape(-1, 3),
+                                    self.drivers.point_weights[:n_simplex])
+        return (point_map @ theta).reshape(len(self.triangles), CORNERS, -1)
 
     def deform(self, bone_transforms=None, external_transforms=None, path=None):
         """Deformed vertex positions (n, 3) for one pose (bone transforms (B, 3|4, 4))."""
@@ -491,13 +508,20 @@ class SimplexDeformer:
         return self.phi_dtype.itemsize * len(self.rest) * self._stride * self._k_total
 
     def build_phi(self):
-        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3)."""
-        phi = np.empty((len(self.rest), self._stride * self._k_total))
-        if len(self.fixed):
-            phi[self.fixed] = self._fixed_map.toarray()
-        if len(self.free):
-            phi[self.free] = self.split.solve_free(self._rhs_map.toarray())
-        self.phi = phi.astype(self.phi_dtype, copy=False)
+        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3), a block of
+        columns at a time straight into Φ's dtype: the bind's peak holds Φ plus one block,
+        not Φ in float64 and the dense right-hand sides besides."""
+        columns = self._stride * self._k_total
+        phi = np.empty((len(self.rest), columns), dtype=self.phi_dtype)
+        fixed_map = self._fixed_map.tocsc()
+        rhs_map = self._rhs_map.tocsc()
+        for start in range(0, columns, PHI_BLOCK_COLUMNS):
+            block = slice(start, min(columns, start + PHI_BLOCK_COLUMNS))
+            if len(self.fixed):
+                phi[self.fixed, block] = fixed_map[:, block].toarray()
+            if len(self.free):
+                phi[self.free, block] = self.split.solve_free(rhs_map[:, block].toarray())
+        self.phi = phi
 
     def choose_path(self, path, phi_memory):
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
