@@ -72,6 +72,8 @@ class MeshBinding:
     def __post_init__(self):
         if self.bone_mode not in BONE_MODES:
             raise InvalidInputError(f"bone_mode must be one of {BONE_MODES}")
+        # Nothing was welded: the solve's order is the mesh's (skip a copy per frame).
+        self._unwelded = bool(np.array_equal(self.weld_index, np.arange(len(self.weld_index))))
         # Every vertex in a piece owned by one bone (DESIGN.md §1.5), nothing else acting on
         # it: the mesh moves by its bones' maps alone, and meshes like it batch (deform_all).
         bone = self.deformer.rigid_bone
@@ -110,7 +112,9 @@ class MeshBinding:
         if self.rigid:
             return deform_all([self], [pose])[0]
         bones = self.bone_transforms(pose)
-        x = self.deformer.deform(bones, self.external_transforms(pose))[self.weld_index]
+        x = self.deformer.deform(bones, self.external_transforms(pose))
+        if not self._unwelded:
+            x = x[self.weld_index]
         weights = pose.key_weights
         if self.keys is not None and weights is not None and weights.any() and bones is not None:
             x = x + self.keys.offsets_for(weights, bones)

@@ -13,9 +13,11 @@ def owners_from_weights(weights, corners, starts, totals):
     """Each face's owner: the bone with the largest summed weight over its vertices, -1 where
     its vertices carry no weight on any bone. weights (n, B); faces as Blender stores them."""
     weights = np.asarray(weights, dtype=np.float64)
-    face = np.repeat(np.arange(len(starts)), totals)
+    starts = np.asarray(starts)
     summed = np.zeros((len(starts), weights.shape[1]))
-    np.add.at(summed, face, weights[corners])
+    if len(starts) and weights.shape[1]:
+        order = np.argsort(starts, kind="stable")  # faces' corners are contiguous runs
+        summed[order] = np.add.reduceat(weights[np.asarray(corners)], starts[order], axis=0)
     owner = np.argmax(summed, axis=1).astype(np.int64) if weights.shape[1] else \
         np.zeros(len(starts), np.int64)
     owner[summed.max(axis=1, initial=0.0) <= 0] = -1

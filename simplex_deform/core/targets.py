@@ -334,11 +334,13 @@ def _plain_drivers(table, pts, owner, twist_joint, t, levels):
     (exact per point when levels is None)."""
     if len(pts) == 0:
         return
-    keys = np.stack([owner, twist_joint], axis=1)
-    groups, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    span = int(max(twist_joint.max(initial=-1), 0)) + 2
+    keys, inverse = np.unique((owner + 1) * span + (twist_joint + 1), return_inverse=True)
+    groups = np.stack([keys // span - 1, keys % span - 1], axis=1)
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(len(groups) + 1))
     for g, (b, j) in enumerate(groups):
-        sel = np.nonzero(inverse == g)[0]
+        sel = order[bounds[g]:bounds[g + 1]]
         tt = t[sel]
         sel = pts[sel]
         if j < 0 or b < 0:
