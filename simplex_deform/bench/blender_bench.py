@@ -146,8 +146,6 @@ def binding_mb(core_bindings):
         for owner in (b, d, d.split, d.drivers):
             for value in vars(owner).values() if hasattr(owner, "__dict__") else ():
                 add(value)
-        for name in ("owner", "neighbour", "side", "t", "twist", "point_weights"):
-            add(getattr(d.drivers, name))
         phi += _nbytes(d.phi) if d.phi is not None else 0
         factor += _factor_mb(d) or 0.0
     return {"binding_mb": arrays / 2**20 + factor, "phi_mb": phi / 2**20, "factor_mb": factor}

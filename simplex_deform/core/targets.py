@@ -362,6 +362,35 @@ def _plain_drivers(table, pts, owner, twist_joint, t, levels):
 H_LEVELS = 64  # band fractions h are rounded to 1/64 (a 90° joint: 0.7° at most)
 
 
+def unique_rows(a, return_index=False):
+    """np.unique(a, axis=0, return_inverse=True) (and return_index) for rows of few distinct
+    values per column: each column ranked, the ranks combined into one integer key (far faster
+    than sorting rows as bytes: 5 s -> 0.3 s at 150k vertices)."""
+    a = np.asarray(a)
+    if a.ndim != 2 or len(a) == 0 or a.shape[1] == 0:
+        out = np.unique(a, axis=0, return_index=True, return_inverse=True)
+        return out if return_index else (out[0], out[2])
+    key = np.zeros(len(a), dtype=np.int64)
+    span = 1
+    for column in a.T:
+        values, rank = np.unique(column, return_inverse=True)
+        if span * len(values) >= 2**62:  # too many combinations for one key: sort as bytes
+            out = np.unique(a, axis=0, return_index=True, return_inverse=True)
+            return out if return_index else (out[0], out[2].reshape(-1))
+        key = key * len(values) + rank.reshape(-1)
+        span *= len(values)
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    return (a[first], first, inverse) if return_index else (a[first], inverse)
+
+
+def _groups(inverse, count):
+    """Members of each group 0..count-1 of `inverse`, as index arrays (one stable sort)."""
+    order = np.argsort(inverse, kind="stable")
+    bounds = np.searchsorted(inverse[order], np.arange(count + 1))
+    return [order[bounds[g]:bounds[g + 1]] for g in range(count)]
+
+
 def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joints,
                    skeleton, p_pivot, settings):
     """Drivers for points inside bands (module docstring). Points are grouped by owner, piece
@@ -389,15 +418,15 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
     # The head joint of (piece, bone): the chain climbs through these.
     head_of = {}
     sel = p_head >= 0
-    for pc, b, j in np.unique(np.stack([p_piece[sel], p_owner[sel], p_head[sel]], 1), axis=0):
+    for pc, b, j in unique_rows(np.stack([p_piece[sel], p_owner[sel], p_head[sel]], 1))[0]:
         head_of[(int(pc), int(b))] = int(j)
     sig = np.concatenate([np.stack([p_owner[band], p_piece[band], twist[band]], 1), slots], 1)
-    groups, inverse = np.unique(sig, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    groups, inverse = unique_rows(sig)
+    members = _groups(inverse, len(groups))
     for g, row in enumerate(groups):  # per group of points sharing a chain, not per point
         o, pc, tw = int(row[0]), int(row[1]), bool(row[2])
         js = [int(x) for x in row[3:] if x >= 0]
-        idx = np.nonzero(inverse == g)[0]
+        idx = members[g]
         col = {int(j): (hs[idx, s], hfs[idx, s]) for s, j in enumerate(row[3:]) if j >= 0}
         pts = band[idx]
         n = len(pts)
@@ -455,8 +484,7 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             tau_s = np.where(owner_step[None, :], ts[:, None], tau)
             bt = ts - 1.0 if base_joint >= 0 else np.zeros(n)
             rows = np.concatenate([h, hf, tau_s, bt[:, None]], axis=1)
-            uniq, first, back = np.unique(rows, axis=0, return_index=True, return_inverse=True)
-            back = back.reshape(-1)
+            uniq, first, back = unique_rows(rows, return_index=True)
             k = len(uniq)
             ids = table.add(np.full(k, base), np.full(k, base_joint), bt[first],
                             (np.tile(js_arr, (k, 1)), h[first], tau_s[first], hf[first]))
