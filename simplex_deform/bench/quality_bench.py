@@ -98,6 +98,21 @@ def _animation_range(arm, scene):
     return animation_range(arm, scene)
 
 
+def _mesh_and_rig_in_edit_mode(name, mesh):
+    """A new object `name` for `mesh` and an armature `name`Rig, both linked; the armature
+    active in Edit Mode. Returns (object, armature object, armature data)."""
+    import bpy
+
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    data = bpy.data.armatures.new(name + "Rig")
+    arm = bpy.data.objects.new(name + "Rig", data)
+    bpy.context.scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    return obj, arm, data
+
+
 def _overlapping_pairs(x, tris, epsilon=0.0):
     """(k, 2) pairs i < j of triangles whose boxes and faces overlap (BVHTree.overlap), not
     counting neighbours that share a vertex (as blender/raycast.self_intersections)."""
@@ -310,13 +325,7 @@ def two_bone_tube():
     bmesh.ops.triangulate(bm, faces=bm.faces[:])
     bm.to_mesh(mesh)
     bm.free()
-    obj = bpy.data.objects.new("Tube", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    data = bpy.data.armatures.new("TubeRig")
-    arm = bpy.data.objects.new("TubeRig", data)
-    bpy.context.scene.collection.objects.link(arm)
-    bpy.context.view_layer.objects.active = arm
-    bpy.ops.object.mode_set(mode="EDIT")
+    obj, arm, data = _mesh_and_rig_in_edit_mode("Tube", mesh)
     lower = data.edit_bones.new("lower")
     lower.head, lower.tail = (0, 0, 0), (0, 0, 1)
     upper = data.edit_bones.new("upper")
@@ -396,13 +405,7 @@ def quadruped_objects():
     mesh = bpy.data.meshes.new("Quadruped")
     mesh.from_pydata(c.vertices.tolist(), [], c.triangles.tolist())
     mesh.update()
-    obj = bpy.data.objects.new("Quadruped", mesh)
-    bpy.context.scene.collection.objects.link(obj)
-    data = bpy.data.armatures.new("QuadrupedRig")
-    arm = bpy.data.objects.new("QuadrupedRig", data)
-    bpy.context.scene.collection.objects.link(arm)
-    bpy.context.view_layer.objects.active = arm
-    bpy.ops.object.mode_set(mode="EDIT")
+    obj, arm, data = _mesh_and_rig_in_edit_mode("Quadruped", mesh)
     sk = c.skeleton
     edit = []
     for b, name in enumerate(c.names):
