@@ -62,11 +62,3 @@ def refresh(obj, parts=PARTS):
     if changed:
         forget(obj.name_full)
     return changed
-
-
-def stale_parts(obj):
-    """The parts that differ from the bind's (all of them without a binding)."""
-    b = get(obj)
-    if b is None:
-        return list(PARTS)
-    return [p for p in PARTS if inputs.current_digest(obj, p) != b.fingerprints.get(p)]

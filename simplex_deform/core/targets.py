@@ -36,10 +36,8 @@ from .rotations import (
     slerp,
     twist_angle,
 )
-from .skeleton import bone_depths, segment_distance
+from .skeleton import bone_depths
 
-# Legacy blend sides (face_parameters): near the owner's head (neighbour = parent) or tail.
-SIDE_NONE, SIDE_HEAD, SIDE_TAIL = 0, 1, 2
 BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
 # The limb band's scale chosen with `bench --quality` (README, "Defaults and why"): twist
@@ -114,79 +112,6 @@ class Drivers:
     def t(self):
         """Parameter along the owner of unchained drivers (1 where the twist is not spread)."""
         return np.where(self.base_joint >= 0, 1.0 + self.base_twist, 1.0)
-
-
-def piece_bones(piece, owner, n_bones):
-    """Sorted keys piece * n_bones + bone of every (piece, bone) pair where the bone owns a face."""
-    owned = owner >= 0
-    return np.unique(piece[owned] * n_bones + owner[owned])
-
-
-def owns_in_piece(keys, piece, bones, n_bones):
-    """True where bone `bones[i]` owns some face of piece `piece[i]` (bone -1: False)."""
-    ok = bones >= 0
-    out = np.zeros(len(bones), bool)
-    out[ok] = np.isin(piece[ok] * n_bones + bones[ok], keys)
-    return out
-
-
-def face_parameters(skeleton, centroids, owner, settings, t_range=None, piece=None):
-    """Each face's t along its owner, its blend neighbour and side under the legacy
-    bone-length band, and whether its owner's twist is spread over it (rest geometry). The
-    drivers no longer use it (they use bands.py); kept for callers that describe faces.
-
-    t_range (lo, hi) per face, from its corners: a face overlapping a blend band blends even
-    when its centroid lies outside it (coarse meshes with faces longer than the band).
-    piece (faces,) connected-piece label: a face blends or twists only with bones owning faces
-    of its own piece (None: the whole mesh is one piece)."""
-    m = len(owner)
-    t = np.ones(m)
-    neighbour = np.full(m, -1, dtype=np.int64)
-    side = np.zeros(m, dtype=np.int64)
-    twist = np.zeros(m, bool)
-    owned = owner >= 0
-    if skeleton is None or not owned.any():
-        return t, neighbour, side, twist
-    piece = np.zeros(m, dtype=np.int64) if piece is None else np.asarray(piece, np.int64)
-    b = owner[owned]
-    rel = centroids[owned] - skeleton.heads[b]
-    t[owned] = np.clip((rel * skeleton.axes[b]).sum(axis=1) / skeleton.lengths[b], 0.0, 1.0)
-    parents = skeleton.parents
-    keys = piece_bones(piece, owner, skeleton.count)
-    parent_of_face = np.where(owned, parents[np.maximum(owner, 0)], -1)
-    with_parent = owns_in_piece(keys, piece, parent_of_face, skeleton.count)
-    if settings.twist:
-        twist = with_parent
-    jb = settings.joint_blend
-    if jb <= 0.0:
-        return t, neighbour, side, twist
-    connected = skeleton.connected_to_parent()
-    t_lo, t_hi = (t, t) if t_range is None else t_range
-    u_head = np.where(with_parent & connected[np.maximum(owner, 0)], t_lo / jb, np.inf)
-    u_tail = np.full(m, np.inf)
-    tail_child = np.full(m, -1, dtype=np.int64)
-    children = np.nonzero(connected)[0]
-    for bone in np.unique(parents[children]):
-        kids = children[parents[children] == bone]
-        faces = np.nonzero(owner == bone)[0]
-        if len(faces) == 0:
-            continue
-        dist = np.stack([segment_distance(centroids[faces], skeleton.heads[k], skeleton.tails[k])
-                         for k in kids], axis=1)
-        in_piece = np.stack([owns_in_piece(keys, piece[faces], np.full(len(faces), k),
-                                           skeleton.count) for k in kids], axis=1)
-        dist[~in_piece] = np.inf
-        reach = np.isfinite(dist).any(axis=1)
-        faces, dist = faces[reach], dist[reach]
-        tail_child[faces] = kids[np.argmin(dist, axis=1)]
-        u_tail[faces] = (1.0 - t_hi[faces]) / jb
-    head = (u_head < 1.0) & (u_head <= u_tail)
-    tail = (u_tail < 1.0) & ~head
-    neighbour[head] = parents[owner[head]]
-    side[head] = SIDE_HEAD
-    neighbour[tail] = tail_child[tail]
-    side[tail] = SIDE_TAIL
-    return t, neighbour, side, twist
 
 
 def point_parameters(skeleton, points, bone):
