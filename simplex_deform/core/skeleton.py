@@ -93,11 +93,6 @@ def as_transforms(transforms, count, name="bone transforms"):
     return np.ascontiguousarray(a)
 
 
-def matrix_transforms(skeleton, matrices):
-    """Blender mode: the bone transforms are the given 4x4 rest-to-pose matrices D_b."""
-    return as_transforms(matrices, skeleton.count)
-
-
 def segment_transforms(skeleton, posed_heads, posed_tails, rolls=None, stretch=False):
     """Segment mode (the paper's): transforms from joint positions only.
 

@@ -417,15 +417,6 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             table.link(pts[keep], ids[back[keep]], ws[keep])
 
 
-def bone_twists(skeleton, transforms):
-    """Each bone's twist angle about its own rest axis relative to its parent (0 for roots)."""
-    rot, _ = polar(transforms[:, :, :3])
-    parents = skeleton.parents
-    rel = np.swapaxes(rot[np.maximum(parents, 0)], 1, 2) @ rot
-    phi = twist_angle(quat_from_matrix(rel), skeleton.axes)
-    return np.where(parents >= 0, phi, 0.0)
-
-
 def joint_twists(skeleton, transforms, parent, child):
     """Twist angle of each joint's child about its rest axis relative to the joint's parent."""
     rot, _ = polar(transforms[:, :, :3])
