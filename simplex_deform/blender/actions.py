@@ -79,6 +79,7 @@ def bind_object(obj, progress=None, record_rest=False):
     """Bind one mesh (assigning ownership first when it has none); returns a BindSummary.
     record_rest: take the hook objects' current placement as their rest (an explicit bind)."""
     say = progress or (lambda fraction, text: None)
+    t0 = time.perf_counter()
     check_bindable(obj)
     s = obj.simplex_deform
     arm = s.armature
@@ -112,7 +113,6 @@ def bind_object(obj, progress=None, record_rest=False):
             bound = inputs.read_bind_inputs(obj, record_rest)
         skeleton = inputs.mesh_rig(obj, arm, bound.mesh.vertices, bound.rig).skeleton
     dim = 3 if s.force_3d or not is_planar_xy(bound.mesh.vertices) else 2
-    t0 = time.perf_counter()
     deformer = core_deformer.bind(
         bound.mesh.vertices, bound.mesh.polygons, owner, skeleton,
         energy=s.energy.lower(), beta=s.beta, pins=bound.pins, pin_drivers=bound.pin_drivers,
