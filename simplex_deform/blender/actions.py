@@ -84,14 +84,18 @@ def bind_object(obj, progress=None, record_rest=False):
     s = obj.simplex_deform
     arm = s.armature
     summary = BindSummary(obj.name)
+    mesh = inputs.read_mesh(obj)  # read once for ownership, the bind and the skeleton
+    rig = inputs.read_rig(arm) if arm is not None else None
+    mesh_rig = inputs.mesh_rig(obj, arm, mesh.vertices, rig) if rig and rig.names else None
     if arm is not None and not ownership.has_ownership(obj):
         say(0.0, "owners")
         report = ownership.assign(obj, arm, s.ownership, s.delta,
-                                  lambda f, text: say(0.3 * f, text))
+                                  lambda f, text: say(0.3 * f, text), mesh=mesh, rig=rig,
+                                  mesh_rig=mesh_rig)
         s.bind_added_ownership = True
         summary.ownership = report.summary()
     say(0.3, "reading")
-    bound = inputs.read_bind_inputs(obj, record_rest)
+    bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
     if arm is None and not bound.targets:
         raise BindError(
             f"'{obj.name}' has no armature set: choose an armature, or pin vertices "
@@ -106,12 +110,13 @@ def bind_object(obj, progress=None, record_rest=False):
     if arm is not None:
         owner, completed = ownership.complete_stored(obj, bound, names)
         if owner is None:  # a new piece with no owner: assign again, keeping what was there
-            ownership.assign(obj, arm, s.ownership, s.delta)
-            bound = inputs.read_bind_inputs(obj, record_rest)
+            ownership.assign(obj, arm, s.ownership, s.delta, mesh=mesh, rig=rig,
+                             mesh_rig=mesh_rig)
+            bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
             owner, _ = ownership.complete_stored(obj, bound, names)
         elif completed:
-            bound = inputs.read_bind_inputs(obj, record_rest)
-        skeleton = inputs.mesh_rig(obj, arm, bound.mesh.vertices, bound.rig).skeleton
+            bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
+        skeleton = mesh_rig.skeleton
     dim = 3 if s.force_3d or not is_planar_xy(bound.mesh.vertices) else 2
     deformer = core_deformer.bind(
         bound.mesh.vertices, bound.mesh.polygons, owner, skeleton,

@@ -216,14 +216,15 @@ def _pins(obj, weld_index, has_armature, record_rest):
     return np.array(pins, dtype=np.int64), np.array(drivers, dtype=np.int64), targets, rests
 
 
-def read_bind_inputs(obj, record_rest=False):
+def read_bind_inputs(obj, record_rest=False, mesh=None, rig=None):
     """One read of everything `obj`'s bind depends on, with its fingerprint. record_rest: take
-    the hook objects' current placement as their rest (an explicit bind)."""
+    the hook objects' current placement as their rest (an explicit bind); mesh / rig: the rest
+    mesh and rig when the caller just read them."""
     s = obj.simplex_deform
     arm = s.armature
-    mesh = read_mesh(obj)
+    mesh = mesh or read_mesh(obj)
     pins, pin_drivers, targets, rests = _pins(obj, mesh.weld_index, arm is not None, record_rest)
-    rig = read_rig(arm) if arm is not None else None
+    rig = rig or (read_rig(arm) if arm is not None else None)
     inputs = BindInputs(
         name=obj.name_full, mesh=mesh,
         owner_values=mesh_io.read_face_int(obj.data, OWNER),

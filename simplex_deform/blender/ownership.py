@@ -81,9 +81,10 @@ def store(obj, owner, bone_names):
 
 
 def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, rig=None,
-            keep=None):
+            keep=None, mesh_rig=None):
     """Owner per face (indices into the rig's deform bones), every face owned. `keep` (faces,)
-    owners to keep (-1: compute), e.g. faces assigned by hand. Returns (owner, names, report)."""
+    owners to keep (-1: compute), e.g. faces assigned by hand; mesh / rig / mesh_rig what the
+    caller already read. Returns (owner, names, report)."""
     say = progress or (lambda fraction, text: None)
     mesh = mesh or inputs.read_mesh(obj)
     rig = rig or inputs.read_rig(armature)
@@ -102,7 +103,7 @@ def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, r
         take = (owner < 0) & (from_weights >= 0)
         owner[take] = from_weights[take]
         report.by_weights = int(take.sum())
-    mesh_rig = inputs.mesh_rig(obj, armature, mesh.vertices, rig, weights=weights)
+    mesh_rig = mesh_rig or inputs.mesh_rig(obj, armature, mesh.vertices, rig, weights=weights)
     skeleton, active = mesh_rig.skeleton, mesh_rig.active
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     if source in ("AUTO", "GEOMETRY") and (owner < 0).any():
@@ -139,10 +140,12 @@ def _pieces(mesh):
     return count, face_piece
 
 
-def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=True):
-    """Compute and store the ownership (faces assigned by hand keep their bone)."""
-    mesh = inputs.read_mesh(obj)
-    rig = inputs.read_rig(armature)
+def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=True,
+           mesh=None, rig=None, mesh_rig=None):
+    """Compute and store the ownership (faces assigned by hand keep their bone); mesh / rig /
+    mesh_rig what the caller already read."""
+    mesh = mesh or inputs.read_mesh(obj)
+    rig = rig or inputs.read_rig(armature)
     keep = None
     if keep_locked:
         locked = mesh_io.read_face_bool(obj.data, LOCKED)
@@ -151,7 +154,8 @@ def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=T
             previous = resolve(values, None, [b.name for b in obj.simplex_deform.bones],
                                rig.names)
             keep = np.where(locked, previous, -1)
-    owner, names, report = compute(obj, armature, source, delta, progress, mesh, rig, keep)
+    owner, names, report = compute(obj, armature, source, delta, progress, mesh, rig, keep,
+                                   mesh_rig)
     store(obj, owner, names)
     return report
 
