@@ -120,24 +120,12 @@ def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, r
         owner = geometric
     if (owner < 0).any():
         centroids, areas = seg.face_centroids_and_areas(mesh.vertices, tris, tri_face, n_faces)
-        _, piece = _pieces(mesh)
+        piece, _ = seg.face_pieces(mesh.vertices, tris, tri_face, n_faces)
         owner, report.by_neighbours, report.by_whole_piece = core_ownership.complete(
             owner, seg.face_adjacency(corners, starts, totals, n_faces), piece, centroids,
             areas, skeleton, active)
     say(1.0, "owned")
     return owner, rig.names, report
-
-
-def _pieces(mesh):
-    """(count, piece of each face) of the welded mesh."""
-    from ..core.mesh import connected_components
-
-    corners, starts, totals = mesh.polygons
-    tris, tri_face = triangulate_polygons(corners, starts, totals)
-    count, vertex_piece = connected_components(len(mesh.vertices), tris)
-    face_piece = np.zeros(len(starts), dtype=np.int64)
-    face_piece[tri_face] = vertex_piece[tris[:, 0]]
-    return count, face_piece
 
 
 def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=True,

@@ -206,3 +206,28 @@ def test_a_bone_parented_mesh_is_refused_not_moved_twice(empty_scene, extension,
     with pytest.raises(RuntimeError, match="parented to bone 'Head'"):
         bpy.ops.simplex_deform.bind()
     assert not head.simplex_deform.is_bound
+
+
+def test_an_unweighted_loose_piece_is_owned_whole_by_its_nearest_bone(empty_scene, extension):
+    """Ownership from weights only: a piece none of whose vertices carries weight (a button
+    skinned to nothing) still gets an owner, as a whole, the bone nearest it."""
+    import bmesh
+
+    parts = characters.build()
+    skin = parts["skinned"][0]
+    bm = bmesh.new()
+    bm.from_mesh(skin.data)
+    before = len(bm.faces)
+    button = bmesh.ops.create_cube(bm, size=0.05)
+    bmesh.ops.translate(bm, vec=(1.5, 0.0, 1.6), verts=button["verts"])  # above the forearm
+    bm.to_mesh(skin.data)
+    bm.free()
+    skin.simplex_deform.ownership = "WEIGHTS"
+    skin.simplex_deform.armature = parts["armature"]
+    activate(skin)
+    assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+    assert _all_owned(skin)
+    owner = np.empty(len(skin.data.polygons), dtype=np.int32)
+    skin.data.attributes["simplex_bone"].data.foreach_get("value", owner)
+    table = [b.name for b in skin.simplex_deform.bones]
+    assert {table[o] for o in owner[before:]} == {"forearm"}
