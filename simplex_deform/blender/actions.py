@@ -34,12 +34,12 @@ def check_bindable(obj):
                         "move it twice)")
 
 
-def moves_with_rig(obj, armature):
+def moves_with_rig(obj, armature, shapes=None):
     """Why a mesh that no Armature modifier of `armature` deforms already moves with it (or is
-    not part of the character), else None."""
+    not part of the character), else None. shapes: custom_shapes(armature), when known."""
     if any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers):
         return None
-    if obj.name_full in custom_shapes(armature):
+    if obj.name_full in (custom_shapes(armature) if shapes is None else shapes):
         return "a bone display shape"
     if obj.parent == armature and obj.parent_type == "BONE":
         return f"parented to bone '{obj.parent_bone}': it already moves rigidly with it"
@@ -355,7 +355,7 @@ def rig_meshes(armature, scene):
         if obj.type != "MESH":
             continue
         deformed = any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
-        why = moves_with_rig(obj, armature)
+        why = None if deformed else moves_with_rig(obj, armature, shapes)
         if obj.name_full in shapes:
             left.append((obj, "a bone display shape"))
         elif deformed and len(obj.data.polygons) == 0:

@@ -265,7 +265,7 @@ def rig_digest(armature, rig=None):
 def current_digest(obj, part):
     """The fingerprint part `part` as the scene is now (registry.py compares it)."""
     if part == "mesh":
-        return mesh_digest(read_bind_inputs(obj))
+        return read_bind_inputs(obj).fingerprints["mesh"]
     if part == "rig":
         return rig_digest(obj.simplex_deform.armature)
     return repr(settings_of(obj))
