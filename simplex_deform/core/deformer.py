@@ -157,10 +157,14 @@ def bind(
         )
     say(0.05, "targets")
     t0 = time.perf_counter()
-    targets = _target_points(mesh, skeleton, settings, pins[pin_drivers == PIN_FOLLOWS_BONE])
+    pieces = _piece_roles(mesh, pins)
+    anchors = _piece_anchors(mesh, mesh.areas, pieces.free, skeleton) \
+        if energy == "anchor" and pieces.free else np.zeros(0, np.int64)
+    targets = _target_points(mesh, skeleton, settings, pins[pin_drivers == PIN_FOLLOWS_BONE],
+                             anchors)
     report.drivers = targets.drivers.count
     report.orphan_vertices = len(targets.orphans)
-    constrained = _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta,
+    constrained = _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta,
                                report)
     say(0.2, "assembly")
     beta_eff = float(beta) / meshlib.bounding_diagonal(mesh.vertices) ** 2 \
@@ -247,9 +251,9 @@ class TargetPoints:
     orphans: np.ndarray  # vertices no valid triangle touches
 
 
-def _target_points(mesh, skeleton, settings, bone_pins=()):
+def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
     """Target points, and which each vertex follows when constrained. A pin that follows its
-    bone follows its owner's own map (never a joint band's blend), not the face's target."""
+    bone, and a piece's anchor, follow their owner's own map (never a joint band's blend)."""
     n, tris = len(mesh.vertices), mesh.triangles
     area = mesh.areas
     centroids = mesh.vertices[tris].mean(axis=1)
@@ -267,11 +271,10 @@ def _target_points(mesh, skeleton, settings, bone_pins=()):
         point_face = np.concatenate([point_face, nearest])
         points = np.concatenate([points, mesh.vertices[orphans]])
     # Extra points after the corners follow their face owner's own map, never a joint band's
-    # blend: a pin on its bone, and each piece's anchor candidate (a band reaching the anchor
-    # would move the whole piece: issue 11, the quadruped shifted by 0.3).
+    # blend: a pin on its bone, and each piece's anchor (a band reaching the anchor would move
+    # the whole piece: issue 11, the quadruped shifted by 0.3).
     bone_pins = np.asarray([v for v in bone_pins if follow[v] < CORNERS * len(tris)], np.int64)
     if skeleton is not None and not settings.is_plain:
-        anchors = _piece_anchors(mesh, area, np.unique(mesh.triangle_piece), skeleton)
         bone_pins = np.union1d(bone_pins, anchors)
     if len(bone_pins):
         point_face = np.concatenate([point_face, _largest_face(bone_pins, tris, area)])
@@ -290,13 +293,16 @@ def _largest_face(vertices, tris, area):
     return best[vertices]
 
 
-def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, report):
-    """Constrained vertex -> driver (PIN_FOLLOWS_BONE or an external driver): pins, orphan
-    vertices, every vertex of a rigid piece (one owner, no pin: it moves exactly with its bone,
-    DESIGN.md §1.5), and one anchor per other piece (anchored energy)."""
-    constrained = {int(v): int(d) for v, d in zip(pins, pin_drivers, strict=True)}
-    for v in targets.orphans:
-        constrained.setdefault(int(v), PIN_FOLLOWS_BONE)
+@dataclass
+class PieceRoles:
+    count: int  # pieces with faces
+    rigid: np.ndarray  # (n_pieces,) owned by one bone, no pin: it moves exactly with its bone
+    bone: np.ndarray  # (n_pieces,) the owner of a rigid piece
+    free: list  # pieces with faces, neither pinned nor rigid: each needs an anchor or β
+
+
+def _piece_roles(mesh, pins):
+    """Which connected pieces are rigid (DESIGN.md §1.5) and which are free."""
     tri_piece = mesh.triangle_piece
     n_pieces = int(mesh.piece.max()) + 1
     lo = np.full(n_pieces, np.iinfo(np.int64).max)
@@ -304,23 +310,33 @@ def _constraints(mesh, targets, skeleton, pins, pin_drivers, energy, beta, repor
     np.minimum.at(lo, tri_piece, mesh.owner)
     np.maximum.at(hi, tri_piece, mesh.owner)
     pinned = np.zeros(n_pieces, bool)
-    pinned[mesh.piece[list(constrained)]] = True
+    pinned[mesh.piece[pins]] = True
     rigid = (lo == hi) & (lo >= 0) & ~pinned
-    for v in np.nonzero(rigid[mesh.piece])[0]:
-        constrained[int(v)] = PIN_FOLLOWS_BONE
-    mesh.rigid_bone = np.where(rigid[mesh.piece], lo[mesh.piece], -1)
     with_faces = np.unique(tri_piece)
-    report.pieces = len(with_faces)
-    report.rigid_pieces = int(rigid.sum())
-    free_pieces = [p for p in with_faces if not pinned[p] and not rigid[p]]
-    if free_pieces and energy == "anchor":
-        anchors = _piece_anchors(mesh, mesh.areas, free_pieces, skeleton)
+    free = [p for p in with_faces if not pinned[p] and not rigid[p]]
+    return PieceRoles(len(with_faces), rigid, lo, free)
+
+
+def _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta, report):
+    """Constrained vertex -> driver (PIN_FOLLOWS_BONE or an external driver): pins, orphan
+    vertices, every vertex of a rigid piece, and the anchors of the free pieces (anchored
+    energy)."""
+    constrained = {int(v): int(d) for v, d in zip(pins, pin_drivers, strict=True)}
+    for v in targets.orphans:
+        constrained.setdefault(int(v), PIN_FOLLOWS_BONE)
+    rigid_vertex = pieces.rigid[mesh.piece]
+    for v in np.nonzero(rigid_vertex)[0]:
+        constrained[int(v)] = PIN_FOLLOWS_BONE
+    mesh.rigid_bone = np.where(rigid_vertex, pieces.bone[mesh.piece], -1)
+    report.pieces = pieces.count
+    report.rigid_pieces = int(pieces.rigid.sum())
+    if pieces.free and energy == "anchor":
         for v in anchors:
             constrained[int(v)] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
-    elif free_pieces and beta == 0:
+    elif pieces.free and beta == 0:
         raise SingularSystemError(
-            f"{len(free_pieces)} part(s) of the mesh have nothing fixing their position: "
+            f"{len(pieces.free)} part(s) of the mesh have nothing fixing their position: "
             "use the anchored energy, pin at least one vertex of each part, or set beta > 0"
         )
     return constrained
