@@ -136,7 +136,8 @@ def deform_all(bindings, poses):
     d = np.asarray(first.pose_matrices, dtype=np.float64) @ bindings[rigid[0]].rest_inverse
     arm_world = np.asarray(first.armature_world, dtype=np.float64)
     mesh_worlds = np.stack([np.asarray(poses[i].mesh_world, dtype=np.float64) for i in rigid])
-    to_mesh = skel.affine_inverse(mesh_worlds) @ arm_world  # W_mesh^-1 W_arm, DESIGN.md §1.2
+    to_mesh = skel.affine_inverse(mesh_worlds, "the mesh object") @ \
+        skel.check_invertible(arm_world, "the armature object")  # W_mesh^-1 W_arm, §1.2
     maps = to_mesh[:, None] @ d[None] @ skel.affine_inverse(to_mesh)[:, None]  # (M, B, 4, 4)
     sizes = [len(bindings[i].vertex_bone) for i in rigid]
     mesh_of = np.repeat(np.arange(len(rigid)), sizes)

@@ -131,21 +131,24 @@ def apply_transform(transform, points):
     return np.asarray(points, dtype=np.float64) @ m[:, :3].T + m[:, 3]
 
 
-def affine_inverse(matrices):
+def _keeps_volume(linear):
+    """(...,) True where a 3x3 map keeps some volume: |det| against the product of its column
+    lengths (1 for a rotation, 0 for a zero scale)."""
+    lengths = np.prod(np.linalg.norm(linear, axis=-2), axis=-1)
+    det = np.abs((linear[..., :, 0] * np.cross(linear[..., :, 1], linear[..., :, 2])).sum(-1))
+    return (det > 1e-12 * lengths) & (lengths > 0)
+
+
+def affine_inverse(matrices, what="a transform", fix="give it a non-zero scale on every axis"):
     """Inverses of (..., 4, 4) affine maps in closed form (adjugate of the linear part): far
-    cheaper than LAPACK for many small matrices. Raises InvalidInputError for a singular map
-    (an object scaled to zero on an axis)."""
-    m = np.asarray(matrices, dtype=np.float64)
+    cheaper than LAPACK for many small matrices. Raises SingularTransformError for a map that
+    cannot be inverted (check_invertible's test)."""
+    m = check_invertible(matrices, what, fix)
     a = m[..., :3, :3]
     c0 = np.cross(a[..., 1, :], a[..., 2, :])
     c1 = np.cross(a[..., 2, :], a[..., 0, :])
     c2 = np.cross(a[..., 0, :], a[..., 1, :])
     det = (a[..., 0, :] * c0).sum(axis=-1)
-    scale = np.abs(a).max(axis=(-2, -1)) ** 3
-    if not (np.abs(det) > 1e-12 * scale).all():
-        raise InvalidInputError(
-            "a transform is singular (an object or bone scaled to zero on some axis): give it a "
-            "non-zero scale on every axis")
     inv = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
     out = np.zeros(m.shape)
     out[..., :3, :3] = inv
@@ -179,14 +182,11 @@ def bone_depths(parents):
 
 
 def check_invertible(matrix, what, fix="give it a non-zero scale on every axis"):
-    """Raise SingularTransformError unless the 4x4 affine `matrix` (of `what`, e.g. "the mesh
-    object") can be inverted: its 3x3 part must keep some volume (|det| against the product of
-    the column lengths, 1 for a rotation, 0 for a zero scale)."""
+    """Raise SingularTransformError unless the (..., 4, 4) affine `matrix` (of `what`, e.g. "the
+    mesh object") can be inverted: each 3x3 part must keep some volume (|det| against the
+    product of the column lengths, 1 for a rotation, 0 for a zero scale)."""
     m = np.asarray(matrix, dtype=np.float64)
-    linear = m[:3, :3]
-    lengths = np.prod(np.linalg.norm(linear, axis=0))
-    det = abs(np.dot(linear[:, 0], np.cross(linear[:, 1], linear[:, 2])))
-    if not np.isfinite(m).all() or not det > 1e-12 * lengths or lengths == 0.0:
+    if not np.isfinite(m).all() or not _keeps_volume(m[..., :3, :3]).all():
         raise SingularTransformError(
             f"{what} is scaled to zero on an axis (or flattened by its parent), so its space "
             f"cannot be mapped to the others: {fix}")
@@ -203,8 +203,9 @@ def blender_transforms(pose_matrices, rest_matrices, armature_to_mesh):
     """Blender mode (DESIGN.md §1.2): D_b = pose.matrix @ matrix_local^-1 in armature space,
     conjugated into the mesh's local space. Returns (B, 3, 4)."""
     m = np.asarray(armature_to_mesh, dtype=np.float64)
-    d = np.asarray(pose_matrices, float) @ np.linalg.inv(np.asarray(rest_matrices, float))
-    return (m @ d @ np.linalg.inv(m))[:, :3, :]
+    d = np.asarray(pose_matrices, float) @ affine_inverse(rest_matrices, "a bone's rest matrix",
+                                                          "give the bone a length and roll")
+    return (m @ d @ affine_inverse(m))[:, :3, :]
 
 
 LEAF_SAMPLE = 20000  # points used to measure how far the mesh reaches beyond a leaf
