@@ -14,7 +14,8 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
 # checks they agree): the command line refuses a value outside instead of clamping it.
-RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0)}
+RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0),
+          "bend_stretch": (0.0, 1.0)}
 
 
 def in_range(name):
@@ -72,13 +73,16 @@ def parser():
     bind.add_argument("--twist", action=argparse.BooleanOptionalAction, default=None,
                       help="twist spreading (default on)")
     bind.add_argument("--joint-blend", type=in_range("joint_blend"),
-                      help="joint band of bone lengths: the fraction of the bone, 0 to 0.5 "
+                      help="--band bone: the fraction of the bone, 0 to 0.5 "
                            "(default 0.5; 0 = the paper's hard boundaries)")
-    bind.add_argument("--band", choices=["bone", "limb"],
-                      help="joint bands by bone length (default) or by limb radius")
+    bind.add_argument("--band", choices=["limb", "bone"],
+                      help="joint bands by limb radius (default) or by bone length")
     bind.add_argument("--limb-blend", type=in_range("limb_blend"),
-                      help="joint band of limb radii: its half-width in radii, 0 to 4 "
-                           "(default 3)")
+                      help="--band limb: the band's half-width in limb radii, 0 to 4 "
+                           "(default 2.5; 0 = the paper's hard boundaries)")
+    bind.add_argument("--bend-stretch", type=in_range("bend_stretch"),
+                      help="--band limb: the share of a bent limb's stretch the band takes, "
+                           "0 to 1 (default 0.8; 1 lands limb ends on their bones)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
     bake = commands.add_parser("bake", parents=[chatty],
@@ -140,6 +144,7 @@ def _bind_settings(args):
             "pin_target": upper(args.pin_target), "bone_mode": upper(args.bone_mode),
             "twist": args.twist, "joint_blend": args.joint_blend,
             "band": upper(args.band), "limb_blend": args.limb_blend,
+            "bend_stretch": args.bend_stretch,
             "ownership": upper(args.ownership)}
 
 

@@ -20,27 +20,29 @@ from ..core import deformer as deformer_module
 from ..core import metrics, shapes
 from ..core import skeleton as skel
 from ..core.mesh import triangulate_polygons
-from ..core.targets import DEFAULT_JOINT_BLEND
+from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND
 
 DEFAULTS = "SD defaults"
-LIMB = "SD limb band 3"
+BONE_BAND = "SD bone band"
 _LIMB = dict(band="limb", blend_map="face")
+_DEFAULT = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
+                bend_stretch=DEFAULT_BEND_STRETCH, **_LIMB)
 SD_VARIANTS = {  # name: core.deformer.bind options
-    # The extension's defaults: anchored, twist spreading, a band of 0.5 bone lengths.
-    DEFAULTS: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone", blend_map="joint"),
-    LIMB: dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND, **_LIMB),
-    "SD limb band 2": dict(energy="anchor", twist=True, joint_blend=2.0, **_LIMB),
-    "SD limb band 4": dict(energy="anchor", twist=True, joint_blend=4.0, **_LIMB),
-    "SD limb, no twist": dict(energy="anchor", twist=False, joint_blend=DEFAULT_JOINT_BLEND,
-                              **_LIMB),
-    "SD limb, β": dict(energy="beta", beta=1.0, twist=True, joint_blend=DEFAULT_JOINT_BLEND,
-                       **_LIMB),
-    "SD limb, about the bone": dict(energy="anchor", twist=True,
-                                    joint_blend=DEFAULT_JOINT_BLEND, band="limb",
-                                    blend_map="bone"),
-    "SD limb, pivot at joint": dict(energy="anchor", twist=True,
-                                    joint_blend=DEFAULT_JOINT_BLEND, band="limb",
-                                    blend_map="joint"),
+    # The extension's defaults: anchored, twist spreading, the limb band of 2.5 radii with 0.8
+    # of the bend stretch.
+    DEFAULTS: _DEFAULT,
+    # The defaults before issue 11's band: 0.5 bone lengths, each point about the joint.
+    BONE_BAND: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
+                    blend_map="joint"),
+    "SD no bend stretch": {**_DEFAULT, "bend_stretch": 0.0},
+    "SD bend stretch 0.6": {**_DEFAULT, "bend_stretch": 0.6},
+    "SD bend stretch 1": {**_DEFAULT, "bend_stretch": 1.0},
+    "SD limb band 2": {**_DEFAULT, "joint_blend": 2.0},
+    "SD limb band 3": {**_DEFAULT, "joint_blend": 3.0},
+    "SD no twist": {**_DEFAULT, "twist": False},
+    "SD β 10": {**_DEFAULT, "energy": "beta", "beta": 10.0},
+    "SD β 10, bend stretch 0.6": {**_DEFAULT, "energy": "beta", "beta": 10.0,
+                                  "bend_stretch": 0.6},
     "SD paper": dict(energy="anchor", twist=False, joint_blend=0.0),
 }
 LBS, DQS, CS = "LBS", "DQS", "LBS + CS"

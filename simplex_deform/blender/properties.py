@@ -113,14 +113,14 @@ class SIMPLEX_PG_settings(PropertyGroup):
         update=_rebind,
         name="Joint Band",
         items=[
-            ("BONE", "Bone Length", "Blend over a fraction of each bone's length at a joint; "
-                                    "limbs land where their bones put them"),
-            ("LIMB", "Limb Radius", "Blend over limb radii on the surface from where one "
-                                    "bone's faces meet the next's: fewer folds on thick limbs "
-                                    "and short bones, but bends round and limb ends land a few "
-                                    "percent off their bones, and frames cost more"),
+            ("LIMB", "Limb Radius", "Blend over limb radii on the surface about each joint, "
+                                    "spilling past short bones; bands stretched as a bent limb "
+                                    "is (Bend Stretch): fewest folds on thick limbs"),
+            ("BONE", "Bone Length", "Blend over a fraction of each bone's length at a joint "
+                                    "(before version 0.4): limbs land exactly where their bones "
+                                    "put them, but thick limbs and short bones fold"),
         ],
-        default="BONE",
+        default="LIMB",
     )
     joint_blend: FloatProperty(
         update=_rebind,
@@ -130,9 +130,17 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     limb_blend: FloatProperty(
         update=_rebind,
-        name="Limb Blend", min=0.0, max=4.0, default=3.0,
+        name="Limb Blend", min=0.0, max=4.0, default=2.5,
         description="Joint Band Limb Radius: half-width of the blend band at each joint, in "
                     "radii of the limb there (0 = the paper's hard boundaries)",
+    )
+    bend_stretch: FloatProperty(
+        update=_rebind,
+        name="Bend Stretch", min=0.0, max=1.0, default=0.8, subtype="FACTOR",
+        description="Joint Band Limb Radius: how much of a bent limb's stretch the band takes "
+                    "(inside of a bend shortened, outside lengthened) so that the limb's end "
+                    "lands on its bone: 1 lands it, 0 lets a wide band round the bend and carry "
+                    "the end off the bone",
     )
     force_3d: BoolProperty(
         update=_rebind,

@@ -6,9 +6,10 @@ is measured on the surface, from the boundary between a's and c's regions (the v
 faces of both), as a geodesic distance g along the mesh edges; its half-width is
 `scale * r`, r the median distance of the boundary from the nearer of the joint's two bones
 (the limb's local radius).
-A point at surface distance g on c's side gets the joint's blend parameter
-h = 1/2 + S(g/w)/2, on the other side 1/2 - S(g/w)/2, S the smoothstep: 1/2 on the boundary
-(continuous across it), flat at the band's edges (`profile`). Because g runs
+A point at signed surface distance g (c's side positive), shifted by the boundary's offset δ
+past the joint's plane along the limb, gets the joint's blend parameter h = profile((g + δ)/w):
+1/2 at the joint's plane, a smoothstep to 0 or 1 on each side, flat at the band's edges. Each
+band face also carries its bend lever (`bend_lever`) for the bend stretch (targets.py). As g runs
 over the surface, a band wider than a short bone spills into the bones beyond it, and at a
 branching joint a face is reached only by the boundaries it sits near.
 """
@@ -92,8 +93,15 @@ def profile(u):
     """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 on the boundary,
     a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend, band 2 radii: this
     keeps 0.47 of the smallest face's area; one smoothstep across the whole band, steepest on
-    the boundary, keeps 0.15.)"""
+    the boundary, keeps 0.15. With the bend stretch, a linear h folded RiggedSimple at 135°
+    (17 against 0) and one smoothstep folded the quadruped's ankles.)"""
     return 0.5 + 0.5 * np.sign(u) * smoothstep(np.abs(u))
+
+
+def profile_slope(u):
+    """dh/du of `profile`."""
+    au = np.minimum(np.abs(u), 1.0)
+    return 3.0 * au * (1.0 - au)
 
 
 def smoothstep(u):
@@ -112,6 +120,7 @@ class BandSamples:
     radius: np.ndarray  # (J,)
     width: np.ndarray  # (J,)
     h_face: np.ndarray  # the mean h of the point's face (the map's translation, see targets)
+    bend: np.ndarray = None  # (samples, 4): the face's dh/du and its lever m/w (bend_lever)
 
 
 def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point_vertex,
@@ -127,7 +136,8 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
     p_piece = piece[point_face]
     radius = np.zeros(joints.count)
     width = np.zeros(joints.count)
-    out_p, out_j, out_h, out_hf = [], [], [], []
+    out_p, out_j, out_h, out_hf, out_bend = [], [], [], [], []
+    centroids = vertices[triangles].mean(axis=1)
     for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
         faces_c = np.nonzero(joints.head_joint == j)[0]
         pieces = np.unique(piece[faces_c])
@@ -158,26 +168,36 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         # against 0.34 from LBS's, ankles 90°) but self-intersects more than DQS (133 > 127).
         pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
         c_pts = anc[p_owner[pts], c]
+        # Signed surface coordinate: c's side positive, shifted so that 0 is the joint's
+        # plane (owners from weights often reach past it: RiggedSimple's boundary lies 0.8
+        # of a band past its joint, and a band centred on the boundary bends the limb there:
+        # 3 radii, 90°: its end 9.0% of the size off the bone, 3.4% centred on the joint).
+        d = limb_direction(skeleton, np.array([a]), np.array([c]))[0]
+        shift = float(np.median((vertices[boundary] - skeleton.heads[c]) @ d))
         g_all = dist[point_vertex[pts]]
-        finite = np.isfinite(g_all)
-        reach_c = g_all[finite & c_pts].max(initial=0.0)
-        reach_a = g_all[finite & ~c_pts].max(initial=0.0)
+        gs = np.where(c_pts, g_all, -g_all) + shift
+        finite = np.isfinite(gs)
+        reach_c = gs[finite & c_pts].max(initial=0.0)
+        reach_a = -gs[finite & ~c_pts].min(initial=0.0)
         w = min(w, REACH * reach_c, REACH * reach_a)
-        w_c = w_a = width[j] = w
+        width[j] = w
         if w <= 0:
             continue
-        g = g_all
-        inside = g < np.where(c_pts, w_c, w_a)
+        inside = np.abs(gs) < w
         # Every corner of a face touching the band: its own h (from its vertex) and the
         # face's mean h (`blend_map` says which the map's linear part and pivot use).
         faces = np.unique(point_face[pts[inside]])
         corner = np.nonzero(np.isin(point_face, faces) & (point_vertex >= 0))[0]
         c_side = anc[p_owner[corner], c]
-        side_w = np.where(c_side, w_c, w_a)
-        gc = np.minimum(dist[point_vertex[corner]], side_w)
-        hc = profile(np.where(c_side, 1.0, -1.0) * gc / side_w)
+        gc = np.where(c_side, 1.0, -1.0) * dist[point_vertex[corner]] + shift
+        uc = np.clip(gc / w, -1.0, 1.0)
+        hc = profile(uc)
         face_h = np.zeros(len(owner))
         np.add.at(face_h, point_face[corner], hc / 3.0)
+        face_slope = np.zeros(len(owner))
+        np.add.at(face_slope, point_face[corner], profile_slope(uc) / 3.0)
+        out_bend.append(bend_lever(skeleton, a, c, w, face_slope[point_face[corner]],
+                                   centroids[point_face[corner]]))
         out_p.append(corner)
         out_j.append(np.full(len(corner), j))
         out_h.append(hc)
@@ -193,7 +213,24 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         h = hf
     elif blend_map == "joint":
         hf = h
-    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, radius, width, hf)
+    bend = np.concatenate(out_bend) if out_bend else np.zeros((0, 4))
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, radius, width, hf, bend)
+
+
+def limb_direction(skeleton, parent, child):
+    """(k, 3) the limb's rest direction at joints (parent, child): the mean of the two axes."""
+    d = skeleton.axes[parent] + skeleton.axes[child]
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.where(norm > 1e-6, d / np.maximum(norm, 1e-12), skeleton.axes[child])
+
+
+def bend_lever(skeleton, a, c, w, slope, centroid):
+    """(k, 4) per band point: dh/du of its face and m/w, m = d × (centroid − joint): a bend of
+    angle Δ about axis n stretches the face along d by 1 + dh/du (2μ(Δ) − Δ n·m/w) (targets,
+    bend_stretch; DESIGN.md §1.2)."""
+    d = limb_direction(skeleton, np.array([a]), np.array([c]))[0]
+    lever = np.cross(d, centroid - skeleton.heads[c]) / w
+    return np.concatenate([slope[:, None], lever], axis=1)
 
 
 def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
@@ -231,7 +268,8 @@ def bone_bands(skeleton, owner, joints, jb, point_t, point_face, centroids):
     cat = _cat
     width = jb * skeleton.lengths[joints.child]
     h = cat(out_h, np.float64)
-    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, width * 0.0, width, h)
+    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, width * 0.0, width, h,
+                       np.zeros((len(h), 4)))
 
 
 def _cat(xs, dtype):

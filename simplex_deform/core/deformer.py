@@ -117,6 +117,7 @@ def bind(
     joint_blend=0.0,
     band="bone",
     blend_map="joint",
+    bend_stretch=0.0,
     levels=16,
     dim=None,
     path="auto",
@@ -147,7 +148,8 @@ def bind(
     say = progress or (lambda fraction, text: None)
     _check_options(energy, beta, path, phi_dtype)
     settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), band=band,
-                              blend_map=blend_map, levels=levels)
+                              blend_map=blend_map, bend_stretch=float(bend_stretch),
+                              levels=levels)
     mesh = _rest_mesh(vertices, faces, owner, skeleton, dim, report)
     pins, pin_drivers = _check_pins(pins, pin_drivers, len(mesh.vertices), external_drivers)
     if (mesh.owner < 0).all() and not (pin_drivers >= 0).any():
@@ -376,8 +378,11 @@ def _largest_incident_corner(n, tris, area):
 
 
 def _piece_anchors(mesh, area, pieces, skeleton):
-    """One anchor per piece (choice): the vertex nearest the area centroid of the piece's faces
-    owned by its root-most bone, so posing a limb leaves the body where it is."""
+    """One anchor per piece (choice): a vertex of the piece's faces owned by its root-most
+    bone, so posing a limb leaves the body where it is: of those at least 0.9 of the farthest
+    from the joints to the piece's other bones (where a joint band reaches least: a band 2.5
+    limb radii wide covered a short cylinder's whole base bone and, anchored at its middle,
+    the base moved 0.8% of the size), the one nearest their area centroid."""
     rest, tris, tri_owner = mesh.vertices, mesh.triangles, mesh.owner
     centroids = rest[tris].mean(axis=1)
     tri_piece = mesh.triangle_piece
@@ -392,6 +397,11 @@ def _piece_anchors(mesh, area, pieces, skeleton):
             sel = owned & np.isin(tri_owner, roots)
         c = (centroids[sel] * area[sel, None]).sum(axis=0) / area[sel].sum()
         verts = np.unique(tris[sel])
+        others = np.unique(tri_owner[(tri_piece == p) & (tri_owner >= 0) & ~sel])
+        if len(others):
+            joint = np.linalg.norm(rest[verts][:, None] - skeleton.heads[others][None], axis=2)
+            clear = joint.min(axis=1)
+            verts = verts[clear >= 0.9 * clear.max()]
         dist = np.linalg.norm(rest[verts] - c, axis=1)
         # Ties (symmetric meshes) go to the lowest index, so the choice survives scaling.
         anchors.append(verts[np.nonzero(dist <= dist.min() * (1 + 1e-9))[0][0]])

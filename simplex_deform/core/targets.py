@@ -40,11 +40,12 @@ from .skeleton import bone_depths
 
 BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
-# The limb band's scale chosen with `bench --quality` (README, "Defaults and why"): twist
-# spreading on, 3 limb radii on each side of every joint. The extension's default band is the
-# bone band (0.5 of the bone length), which keeps limbs on their bones (issue 10).
+# The extension's defaults, chosen with `bench --quality` and the real-character tests (README,
+# "Defaults and why"): twist spreading on, the limb band 2.5 limb radii on each side of every
+# joint, 0.8 of the bend stretch.
 DEFAULT_TWIST = True
-DEFAULT_JOINT_BLEND = 3.0  # the limb band's half-width in radii
+DEFAULT_JOINT_BLEND = 2.5  # the limb band's half-width in radii
+DEFAULT_BEND_STRETCH = 0.8
 LIMB_BLEND_MAX = 4.0  # joint_blend with band="limb": the half-width in local radii
 BONE_BLEND_MAX = 0.5  # band="bone" (legacy): a fraction of the bone length
 
@@ -63,6 +64,10 @@ class TargetSettings:
     # follow the bones, the inside of a thick bend folds); "joint": each point by its own h
     # about the joint (before issue 11).
     blend_map: str = "face"
+    # Bend stretch (limb band): the share, 0-1, of the bent-beam stretch each band face
+    # takes along the limb (the inside of a bend shortened, the outside lengthened) that makes
+    # the band's shape end where the bones put it (_bend_parameters; README "Defaults and why").
+    bend_stretch: float = 0.0
 
     def __post_init__(self):
         if self.blend_map not in BLEND_MAPS:
@@ -77,6 +82,8 @@ class TargetSettings:
             raise InvalidInputError(
                 f"joint_blend must be in [0, {top}] ({unit}), got {self.joint_blend}"
             )
+        if not np.isfinite(self.bend_stretch) or not 0.0 <= self.bend_stretch <= 1.0:
+            raise InvalidInputError(f"bend_stretch must be in [0, 1], got {self.bend_stretch}")
         if self.levels is not None and self.levels < 2:
             raise InvalidInputError(f"levels must be at least 2 or None, got {self.levels}")
 
@@ -103,10 +110,18 @@ class Drivers:
     point_weights: sp.csr_matrix  # (P, K) rows sum to 1
     band_radius: np.ndarray = None  # (J,) the limb's radius at each joint (0: no band)
     band_width: np.ndarray = None  # (J,) half-width of each joint's band
+    # Bend stretch drivers (_DriverTable._stretch_drivers): 4 after the chains per pair.
+    stretch_source: np.ndarray = None  # (E,) the chain driver whose map is stretched
+    stretch_joint: np.ndarray = None  # (E,) the joint whose bend stretches it
+
+    @property
+    def chains(self):
+        return len(self.owner)
 
     @property
     def count(self):
-        return len(self.owner)
+        extra = 0 if self.stretch_source is None else 4 * len(self.stretch_source)
+        return len(self.owner) + extra
 
     @property
     def t(self):
@@ -176,7 +191,7 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
     if settings.joint_blend <= 0.0 or joints.count == 0:
         zero = np.zeros(joints.count)
         return bandlib.BandSamples(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                                   zero, zero, np.zeros(0))
+                                   zero, zero, np.zeros(0), np.zeros((0, 4)))
     m = len(owner)
     if settings.band == "bone":
         p_owner = np.maximum(owner[point_face], 0)
@@ -187,7 +202,7 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
         corner = samples.point < 3 * m  # points after the corners follow their owner's map
         return bandlib.BandSamples(samples.point[corner], samples.joint[corner],
                                    samples.h[corner], samples.radius, samples.width,
-                                   samples.h_face[corner])
+                                   samples.h_face[corner], samples.bend[corner])
     corners = 3 * m
     vertex = point_vertices(points, corners)
     tris = vertex[:corners].reshape(m, 3)
@@ -207,6 +222,7 @@ class _DriverTable:
         self.blocks = []
         self.count = 0
         self.rows, self.cols, self.vals = [], [], []
+        self.stretch = []  # (points, drivers, weights, joints, bend (k, 4)) of band points
 
     def add(self, base, base_joint, base_twist, steps=None, pivot=None):
         """steps: (joint, h, τ, h_face) arrays (k, S) each, or None."""
@@ -224,6 +240,27 @@ class _DriverTable:
         self.cols.append(drivers)
         self.vals.append(weights)
 
+    def link_stretch(self, points, drivers, weights, joints, bend):
+        """Band points whose driver's map is stretched by joint's bend (bands.bend_lever)."""
+        on = bend[:, 0] != 0
+        if on.any():
+            self.stretch.append((points[on], drivers[on], weights[on], joints[on], bend[on]))
+
+    def _stretch_drivers(self):
+        """The bend stretch as 4 linear drivers per (driver, joint) pair: M_D's stretch term
+        M_D (I + s d d^T) - M_D = s N, s = h' (2αμ) + Σ_k h' l_k (-αΔ n_k), so each band point
+        adds weights w [h', h' l] to the pair's drivers (driver_transforms fills them)."""
+        if not self.stretch:
+            return np.zeros((0, 2), np.int64), None
+        pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
+        pairs, back = unique_rows(np.stack([drv, jnt], axis=1))
+        first = self.count + 4 * back
+        coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
+        rows = np.repeat(pts, 4)
+        cols = (first[:, None] + np.arange(4)).ravel()
+        vals = (w[:, None] * coef).ravel()
+        return pairs, (rows, cols, vals)
+
     def drivers(self, n_points, joints, samples):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
 
@@ -234,9 +271,15 @@ class _DriverTable:
                                                     dtype=a.dtype)], axis=1) for a in parts]
             return np.concatenate(parts)
 
+        pairs, links = self._stretch_drivers()
+        rows, cols, vals = (list(x) for x in (self.rows, self.cols, self.vals))
+        if links is not None:
+            rows.append(links[0])
+            cols.append(links[1])
+            vals.append(links[2])
         weights = sp.csr_matrix(
-            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-            shape=(n_points, self.count))
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(n_points, self.count + 4 * len(pairs)))
         weights.eliminate_zeros()
         step_joint, step_h, step_tau, step_hf = column(3, -1), column(4), column(5), column(6)
         # Drop identity steps (a joint at h = 0 with no twist) and pack the rest to the front,
@@ -251,7 +294,7 @@ class _DriverTable:
             dst[rows[0], slot[rows]] = src[rows]
         return Drivers(column(0), column(1), column(2), packed[0], packed[1], packed[2],
                        packed[3], column(7), joints.parent, joints.child, weights,
-                       samples.radius, samples.width)
+                       samples.radius, samples.width, pairs[:, 0].copy(), pairs[:, 1].copy())
 
 
 def _plain_drivers(table, pts, owner, twist_joint, t, levels):
@@ -326,18 +369,20 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
     every point is its own driver."""
     order = np.lexsort((samples.joint, samples.point))
     s_point, s_joint = samples.point[order], samples.joint[order]
-    s_h, s_hf = samples.h[order], samples.h_face[order]
+    s_h, s_hf, s_bend = samples.h[order], samples.h_face[order], samples.bend[order]
     starts = np.searchsorted(s_point, band)
     counts = np.searchsorted(s_point, band, side="right") - starts
     width = int(counts.max())
     slots = np.full((len(band), width), -1, dtype=np.int64)
     hs = np.zeros((len(band), width))
     hfs = np.zeros((len(band), width))
+    bends = np.zeros((len(band), width, 4))
     for s in range(width):
         ok = counts > s
         slots[ok, s] = s_joint[starts[ok] + s]
         hs[ok, s] = s_h[starts[ok] + s]
         hfs[ok, s] = s_hf[starts[ok] + s]
+        bends[ok, s] = s_bend[starts[ok] + s]
     anc = bandlib.ancestor_matrix(skeleton.parents)
     child_depth = bone_depths(skeleton.parents)[joints.child]
     # The head joint of (piece, bone): the chain climbs through these.
@@ -352,7 +397,8 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
         o, pc, tw = int(row[0]), int(row[1]), bool(row[2])
         js = [int(x) for x in row[3:] if x >= 0]
         idx = members[g]
-        col = {int(j): (hs[idx, s], hfs[idx, s]) for s, j in enumerate(row[3:]) if j >= 0}
+        col = {int(j): (hs[idx, s], hfs[idx, s], bends[idx, s]) for s, j in enumerate(row[3:])
+               if j >= 0}
         pts = band[idx]
         n = len(pts)
         # The chain climbs from the owner along its effective parents to the parent of the
@@ -369,7 +415,7 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
                 j = head_of.get((pc, int(joints.parent[j])), -1)
             path.reverse()
         others = sorted((j for j in js if j not in path), key=lambda j: child_depth[j])
-        whole = (np.ones(n), np.ones(n))
+        whole = (np.ones(n), np.ones(n), np.zeros((n, 4)))
         plan = [(j, *col.get(j, whole),
                  (t[pts] if joints.child[j] == o else np.ones(n)) if tw else np.zeros(n))
                 for j in path]
@@ -381,14 +427,18 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             base_joint = head_of.get((pc, o), -1) if tw else -1
             base_twist = t[pts] - 1.0 if base_joint >= 0 else np.zeros(n)
         js_arr = np.array([j for j, *_ in plan], np.int64)
-        h = np.array([h for _, h, _, _ in plan]).T.reshape(n, -1)
-        hf = np.array([hf for _, _, hf, _ in plan]).T.reshape(n, -1)
-        tau = np.array([tau for _, _, _, tau in plan]).T.reshape(n, -1)
+        h = np.array([h for _, h, _, _, _ in plan]).T.reshape(n, -1)
+        hf = np.array([hf for _, _, hf, _, _ in plan]).T.reshape(n, -1)
+        bend = np.stack([b for _, _, _, b, _ in plan], axis=1).reshape(n, -1, 4)
+        stretch = settings.bend_stretch > 0 and settings.band == "limb"
+        tau = np.array([tau for _, _, _, _, tau in plan]).T.reshape(n, -1)
         exact = settings.levels is None or settings.blend_map == "bone"
         if exact:
             ids = table.add(np.full(n, base), np.full(n, base_joint), base_twist,
                             (np.tile(js_arr, (n, 1)), h, tau, hf), p_pivot[pts])
             table.link(pts, ids, np.ones(n))
+            for s, j in enumerate(js_arr if stretch else ()):
+                table.link_stretch(pts, ids, np.ones(n), np.full(n, j), bend[:, s])
             continue
         h = np.round(h * H_LEVELS) / H_LEVELS
         hf = np.round(hf * H_LEVELS) / H_LEVELS
@@ -415,6 +465,9 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
                             (np.tile(js_arr, (k, 1)), h[first], tau_s[first], hf[first]))
             keep = ws > 0
             table.link(pts[keep], ids[back[keep]], ws[keep])
+            for s, j in enumerate(js_arr if stretch else ()):
+                table.link_stretch(pts[keep], ids[back[keep]], ws[keep],
+                                   np.full(int(keep.sum()), j), bend[keep, s])
 
 
 def joint_twists(skeleton, transforms, parent, child):
@@ -441,8 +494,7 @@ def _twist_about(skeleton, bone, angle):
 
 def driver_transforms(skeleton, transforms, drivers, settings):
     """The (K, 3, 4) target of every driver for one pose (module docstring)."""
-    count = drivers.count
-    out = np.tile(np.eye(3, 4), (count, 1, 1))
+    out = np.tile(np.eye(3, 4), (drivers.chains, 1, 1))
     owned = drivers.owner >= 0
     if not owned.any():
         return out
@@ -507,7 +559,48 @@ def driver_transforms(skeleton, transforms, drivers, settings):
                                                        tau[turn] * phi[j[turn]])
             a[on] = a[on] @ step
     out[idx] = a[:, :3, :]
+    if drivers.count > drivers.chains:
+        out = np.concatenate([out, _stretch_transforms(skeleton, drivers, settings, out,
+                                                       g_quat)])
     return out
+
+
+BEND_QUADRATURE = 64
+
+
+def _bend_parameters(quat):
+    """Per joint (Δ, axis n, μ) of its relative rotation: the bend angle, its axis and the
+    neutral axis' stretch weight μ that makes the band's chord the corner's (a bent beam:
+    a fibre at y toward the inside stretches by λ − y dθ/ds; with λ(u) = 1 + 2μ h'(u) over
+    u in [-1, 1], ∫λ cos(Δ(h − 1/2)) du = 2 cos(Δ/2), so μ = (2 cos(Δ/2) − C0) / (4 sin(Δ/2)
+    / Δ), C0 = ∫ cos(Δ(h(u) − 1/2)) du for the band profile h of bands.profile)."""
+    xyz = quat[:, 1:] * np.where(quat[:, :1] < 0, -1.0, 1.0)
+    sin_half = np.linalg.norm(xyz, axis=1)
+    angle = 2.0 * np.arctan2(sin_half, np.abs(quat[:, 0]))
+    axis = xyz / np.maximum(sin_half, 1e-12)[:, None]
+    u = -1.0 + 2.0 * (np.arange(BEND_QUADRATURE) + 0.5) / BEND_QUADRATURE
+    c0 = 2.0 * np.cos(angle[:, None] * (bandlib.profile(u)[None, :] - 0.5)).mean(axis=1)
+    c1 = np.where(angle > 1e-6, 4.0 * np.sin(0.5 * angle) / np.maximum(angle, 1e-12), 2.0)
+    mu = (2.0 * np.cos(0.5 * angle) - c0) / c1
+    return angle, axis, mu
+
+
+def _stretch_transforms(skeleton, drivers, settings, chains, g_quat):
+    """(4E, 3, 4) the bend stretch drivers (_DriverTable._stretch_drivers): for the pair
+    (driver D, joint j), N = M_D's linear part applied to d d^T (x − J) (d the limb's rest
+    direction, J the joint), times 2αμ_j and −αΔ_j n_j (_bend_parameters)."""
+    angle, axis, mu = _bend_parameters(g_quat)
+    alpha = settings.bend_stretch
+    j = drivers.stretch_joint
+    d = bandlib.limb_direction(skeleton, drivers.joint_parent[j], drivers.joint_child[j])
+    md = np.einsum("kij,kj->ki", chains[drivers.stretch_source, :, :3], d)
+    pivot = skeleton.heads[drivers.joint_child[j]]
+    n = np.zeros((len(j), 3, 4))
+    n[:, :, :3] = md[:, :, None] * d[:, None, :]
+    n[:, :, 3] = -md * (d * pivot).sum(axis=1)[:, None]
+    coef = np.concatenate([2.0 * alpha * mu[j][:, None],
+                           -alpha * angle[j][:, None] * axis[j]], axis=1)  # (E, 4)
+    return (coef[:, :, None, None] * n[:, None]).reshape(-1, 3, 4)
 
 
 def _fraction(quat, stretch, h):

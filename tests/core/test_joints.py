@@ -1,6 +1,6 @@
 """Joint bands set by the limb (DESIGN.md §1.2) on the procedural quadruped and thick tubes:
-the limb band (band="limb", 3 radii, one map per band face) against linear blend skinning with
-the same weights. The extension's default is the bone band (README, "Defaults and why")."""
+the extension's defaults (the limb band, 2.5 radii, one map per band face, 0.8 of the bend
+stretch) against linear blend skinning with the same weights (README, "Defaults and why")."""
 
 import numpy as np
 import pytest
@@ -8,12 +8,12 @@ import pytest
 from simplex_deform.core import metrics, shapes
 from simplex_deform.core.deformer import bind
 from simplex_deform.core.skeleton import Skeleton
-from simplex_deform.core.targets import DEFAULT_JOINT_BLEND, DEFAULT_TWIST
+from simplex_deform.core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND, DEFAULT_TWIST
 
 from helpers import joint_rotation
 
 DEFAULTS = dict(twist=DEFAULT_TWIST, joint_blend=DEFAULT_JOINT_BLEND, band="limb",
-                blend_map="face")
+                blend_map="face", bend_stretch=DEFAULT_BEND_STRETCH)
 X = (1.0, 0.0, 0.0)
 
 
@@ -105,3 +105,22 @@ def test_a_rigid_piece_spanning_nothing_is_not_twisted():
     ring = x[30 * 24:31 * 24]  # the ring half-way along the child bone (z = 1.5)
     angle = np.degrees(np.arctan2(ring[0, 1] - ring[:, 1].mean(), ring[0, 0] - ring[:, 0].mean()))
     assert 60.0 < angle < 90.0  # 150° spread over the bone: 75° half-way
+
+
+@pytest.mark.parametrize("degrees", [60.0, 90.0])
+def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees):
+    """A band wide enough not to fold rounds the bend, and the limb's end, integrated from
+    rotations only, lands off its bone; the bent-beam stretch (targets._bend_parameters)
+    shortens the band's inside so that the end lands where the bone puts it."""
+    v, t = shapes.tube(rings=40, sides=16, radius=0.25, length=2.0)
+    sk = shapes.chain_skeleton(2, 2.0)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    transforms = joint_rotation(2, 1, X, degrees, sk.heads[1])
+    end = v[:, 2] > 1.8  # the far end of the child's limb
+    placed = v[end] @ transforms[1, :, :3].T + transforms[1, :, 3]
+    off = {}
+    for stretch in (0.0, 1.0):
+        d = bind(v, t, owner, sk, **{**DEFAULTS, "bend_stretch": stretch})
+        off[stretch] = np.linalg.norm(d.deform(transforms)[end] - placed, axis=1).mean()
+    assert off[0.0] > 0.02  # a band of 2.5 radii carries the end 1% of the tube's length off
+    assert off[1.0] < 0.2 * off[0.0], off
