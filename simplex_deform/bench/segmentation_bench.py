@@ -108,7 +108,7 @@ def render_owners(row, path):
         other.hide_render = other.type != "MESH" or other is not obj
     for mod in obj.modifiers:  # show the rest pose
         mod.show_render = False
-    ownership.store_owners(obj, row["owner"], row["names"])
+    ownership.store(obj, row["owner"], row["names"])
     ownership.show_segments(obj)
     scene = bpy.context.scene
     render.workbench(scene, resolution=(520, 520), colour="VERTEX")
