@@ -422,11 +422,28 @@ def _owner_components(owner, adjacency):
     return n_comp, comp, comp_owner
 
 
-def merge_islands(owner, adjacency, areas, locked, max_rounds=10, pieces=None):
+def related_bones(parents):
+    """(B, B) bool: bone j is b's parent, a child or a sibling (not b itself)."""
+    parents = np.asarray(parents, dtype=np.int64)
+    count = len(parents)
+    rel = np.zeros((count, count), bool)
+    kids = np.nonzero(parents >= 0)[0]
+    rel[kids, parents[kids]] = rel[parents[kids], kids] = True
+    same = (parents[:, None] == parents[None, :]) & (parents[:, None] >= 0)
+    np.fill_diagonal(same, False)
+    return rel | same
+
+
+def merge_islands(owner, adjacency, areas, locked, max_rounds=10, pieces=None, parents=None):
     """Reassign each bone's faces cut off from its largest region (within each piece, when
-    `pieces` is given: a bone may own several loose pieces) to the owner around them.
+    `pieces` is given: a bone may own several loose pieces) to the owner around them. With
+    `parents` (DESIGN.md §1.4, choice): among the owners around an island, a bone related to the
+    island's own bone (its parent, a child or a sibling) goes before any other, however short
+    its border: the island's faces were nearest to that bone, so its limb is right; the longest
+    border decides among the related ones (or among all, when none is related).
     Returns (owner, number of islands merged)."""
     owner = owner.copy()
+    rel = None if parents is None else related_bones(parents)
     merged = 0
     coo = adjacency.tocoo()
     pieces = np.zeros(len(owner), dtype=np.int64) if pieces is None else np.asarray(pieces)
@@ -457,7 +474,12 @@ def merge_islands(owner, adjacency, areas, locked, max_rounds=10, pieces=None):
             row = votes.getrow(c)
             if row.nnz == 0:
                 continue
-            new = int(row.indices[np.argmax(row.data)]) - 1
+            score = row.data.astype(float)
+            if rel is not None and comp_owner[c] >= 0:
+                cand = row.indices - 1
+                near = np.where(cand >= 0, rel[comp_owner[c], np.maximum(cand, 0)], False)
+                score = score + near * (score.sum() + 1.0)
+            new = int(row.indices[np.argmax(score)]) - 1
             faces = (comp == c) & ~locked
             if new != comp_owner[c]:
                 owner[faces] = new
@@ -592,6 +614,6 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     adjacency = face_adjacency(corners, starts, totals, n_faces)
     if merge:
         owner, report.merged_islands = merge_islands(owner, adjacency, areas, locked,
-                                                     pieces=piece)
+                                                     pieces=piece, parents=skeleton.parents)
     say(1.0, "segmented")
     return owner, report

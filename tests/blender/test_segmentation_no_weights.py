@@ -35,9 +35,12 @@ TARGETS = {
 }
 # Measured misses (see README "Segmentation"): strict, so that meeting the target is noticed.
 MISSES = {
-    ("Fox", None): "agreement 0.741 < 0.75 (gross 0.84% and islands met)",
-    ("RiggedFigure", None): "agreement 0.680, gross 2.31%: the artist's weights give the chest "
-                            "bone Node_11 no face and the torso's top corners to the arms",
+    ("Fox", None): "agreement 0.741 < 0.75 (gross 0.84% and islands met): the artist gives the "
+                   "upper thighs and lower belly to the hip bone, nearer to the legs' bones",
+    ("RiggedFigure", None): "gross 2.03%, agreement 0.683: every mirror-symmetric segmentation has "
+                            "gross >= 1.94% here (face 136, 1.94% of the area, is the right "
+                            "arm's by 0.6003 to the hips' 0.6003, its mirror face the hips'; no "
+                            "bone is related to both); the chest bone Node_11 gets no face",
 }
 
 

@@ -98,6 +98,30 @@ def test_stray_islands_merge_into_the_surrounding_bone():
     assert (merged == (z > 1.0)).all()
 
 
+
+def test_stray_island_joins_a_related_bone_before_a_longer_border():
+    # Along a tube: bone 2 (a child of bone 0) at the bottom, bone 0, bone 3 (a child of bone
+    # 1, related to neither 0 nor 2), bone 1 at the top. One face of bone 2 inside bone 3's ring,
+    # on bone 0's edge: two of its edges border bone 3, one borders bone 0.
+    v, t = shapes.tube(rings=21, sides=12)
+    adjacency = seg.face_adjacency(*as_polygons(t), len(t))
+    z = _centroids(v, t)[:, 2]
+    owner = np.select([z < 0.2, z < 0.5, z < 1.0], [2, 0, 3], 1)
+    band = np.nonzero(owner == 3)[0]
+    island = band[np.argmin(z[band])]
+    owner[island] = 2
+    parents = np.array([-1, 0, 0, 1])
+    assert set(owner[adjacency[island].indices].tolist()) == {0, 3}
+    plain, _ = seg.merge_islands(owner, adjacency, np.ones(len(t)), np.zeros(len(t), bool))
+    assert plain[island] == 3  # the longest border
+    merged, count = seg.merge_islands(owner, adjacency, np.ones(len(t)), np.zeros(len(t), bool),
+                                      parents=parents)
+    assert count == 1 and merged[island] == 0  # bone 2's parent
+    assert (np.delete(merged, island) == np.delete(owner, island)).all()
+    assert seg.related_bones(parents).tolist() == [
+        [False, True, True, False], [True, False, True, True],
+        [True, True, False, False], [False, True, False, False]]
+
 def test_segments_from_imported_joints():
     # A root joint sitting on the hips, hips with a spine and a leg, a leaf head: tails guessed
     # along +Y by an importer, as glTF rigs come in.
