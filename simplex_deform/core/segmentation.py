@@ -89,10 +89,10 @@ def _top(dist, s, k):
     return idx, np.take_along_axis(dist, idx, axis=1), np.take_along_axis(s, idx, axis=1)
 
 
-def _nearest_candidates(points, skeleton, head_free, tail_free, active, k):
+def _nearest_candidates(points, skeleton, head_free, tail_free, active, k, base=None):
     """Per point the k bones of smallest effective distance (bones, d_eff, s) each (m, k), the
     k nearest bones by plain distance (bones, d, s), and the plain distance to the nearest
-    active segment (m,)."""
+    active segment among the first `base` (all by default) (m,)."""
     m = len(points)
     k = min(k, skeleton.count)
     dom = [np.zeros((m, k), dtype=np.int64), np.zeros((m, k)), np.zeros((m, k))]
@@ -105,7 +105,7 @@ def _nearest_candidates(points, skeleton, head_free, tail_free, active, k):
         for out, part in ((dom, _top(dist, s, k)), (near, _top(plain, s, k))):
             for o, p in zip(out, part, strict=True):
                 o[a:b] = p
-        nearest[a:b] = plain.min(axis=1)
+        nearest[a:b] = plain[:, :base].min(axis=1)
     return dom, near, nearest
 
 
@@ -323,6 +323,32 @@ def bone_inside(skeleton, crossings, vertices, active):
     return inside, pts, lo, hi
 
 
+def branch_segments(skeleton, active, tolerance=1e-3):
+    """Extra segments of branching bones (DESIGN.md §1.4, choice): a bone with several active
+    children reaches the joints of all of them (a pelvis the hips of its legs and the base of
+    its spine, a chest its shoulders, a palm its fingers' roots), not only the one its segment
+    points at. For each child whose head is apart from the bone's head and tail: a segment from
+    the nearest point of the bone's segment to that head (the shortest way from the bone to the
+    joint). Returns (heads, tails, the bone each belongs to). tolerance is relative to the
+    skeleton size."""
+    size = max(float(np.linalg.norm(np.ptp(np.vstack([skeleton.heads, skeleton.tails]),
+                                           axis=0))), 1e-12)
+    tol = tolerance * size
+    kids = np.nonzero((skeleton.parents >= 0) & active)[0]
+    par = skeleton.parents[kids]
+    kids, par = kids[active[par]], par[active[par]]
+    several = np.bincount(par, minlength=skeleton.count)[par] >= 2
+    joint = skeleton.heads[kids]
+    h = skeleton.heads[par]
+    axis = skeleton.tails[par] - h
+    t = np.clip(((joint - h) * axis).sum(axis=1) / (axis * axis).sum(axis=1), 0.0, 1.0)
+    start = h + t[:, None] * axis
+    keep = (several & (np.linalg.norm(joint - h, axis=1) > tol)
+            & (np.linalg.norm(joint - skeleton.tails[par], axis=1) > tol)
+            & (np.linalg.norm(joint - start, axis=1) > tol))
+    return start[keep], joint[keep], par[keep]
+
+
 def _clip_to_inside(skeleton, lo, hi):
     """The part of each bone between parameters lo and hi (whole bones unchanged)."""
     axis = skeleton.tails - skeleton.heads
@@ -503,7 +529,8 @@ def count_islands(owner, adjacency, n_bones, pieces=None):
 
 def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=None,
             tail_free=None, delta=None, locked=None, locked_owner=None, merge=True,
-            progress=None, inside_only=True, whole_pieces=True, fallback="domain"):
+            progress=None, inside_only=True, whole_pieces=True, fallback="domain",
+            branches=True):
     """Owner bone per face (DESIGN.md §1.4). Returns (owner (faces,), SegmentationReport).
 
     vertices (n, 3) welded rest positions; polygons (corners, loop_starts, loop_totals);
@@ -517,7 +544,8 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
     part (skipped when no bone is inside: a flat or open mesh); whole_pieces: loose pieces
     owned as a whole (DESIGN.md §1.5); fallback, for a face beyond δ outside every domain within
     reach: "domain", the bone whose domain it is nearest to entering (d + n δ + the length beyond
-    the domain), or "geodesic", the paper's shortest path to the joints (kept when in reach).
+    the domain), or "geodesic", the paper's shortest path to the joints (kept when in reach);
+    branches: branching bones also reach their other children's joints (branch_segments).
     """
     if fallback not in ("domain", "geodesic"):
         raise InvalidInputError(f"fallback must be 'domain' or 'geodesic', got {fallback!r}")
@@ -557,10 +585,25 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
         head_free = (parents < 0) | ~active[np.maximum(parents, 0)]
     head_free = np.asarray(head_free, bool)
     tail_free = ~has_child if tail_free is None else np.asarray(tail_free, bool)
+    # Branching bones reach every child's joint (branch_segments): the distances below run over
+    # the bones' segments and these, whose ends are joints (closed), and map back to the bones.
+    bone_of = np.arange(b_count)
+    bones_skeleton, bones_active = skeleton, active
+    if branches:
+        extra_heads, extra_tails, extra_bone = branch_segments(skeleton, active)
+        if len(extra_bone):
+            skeleton = Skeleton(np.vstack([skeleton.heads, extra_heads]),
+                                np.vstack([skeleton.tails, extra_tails]),
+                                np.concatenate([parents, parents[extra_bone]]))
+            bone_of = np.concatenate([bone_of, extra_bone])
+            active = np.concatenate([active, np.ones(len(extra_bone), bool)])
+            closed = np.zeros(len(extra_bone), bool)
+            head_free = np.concatenate([head_free, closed])
+            tail_free = np.concatenate([tail_free, closed])
 
     say(0.1, "distances")
     dom, near, nearest = _nearest_candidates(centroids, skeleton, head_free, tail_free,
-                                             active, CANDIDATES)
+                                             active, CANDIDATES, base=b_count)
     if delta is None:
         delta = DEFAULT_DELTA_FACTOR * float(np.median(nearest))
     report.delta = float(delta)
@@ -593,6 +636,8 @@ def segment(vertices, polygons, skeleton, *, crossings, active=None, head_free=N
             owner[beyond[rest]] = np.where(ok, geo, best_owner[rest])
             report.by_geodesic = int(ok.sum())
             report.by_fallback -= report.by_geodesic
+    owner = np.where(owner >= 0, bone_of[np.maximum(owner, 0)], owner)
+    skeleton, active = bones_skeleton, bones_active
     if locked.any():
         owner[locked] = np.asarray(locked_owner)[locked]
 

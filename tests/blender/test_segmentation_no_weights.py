@@ -35,12 +35,12 @@ TARGETS = {
 }
 # Measured misses (see README "Segmentation"): strict, so that meeting the target is noticed.
 MISSES = {
-    ("Fox", None): "agreement 0.741 < 0.75 (gross 0.84% and islands met): the artist gives the "
-                   "upper thighs and lower belly to the hip bone, nearer to the legs' bones",
-    ("RiggedFigure", None): "gross 2.03%, agreement 0.683: every mirror-symmetric segmentation has "
-                            "gross >= 1.94% here (face 136, 1.94% of the area, is the right "
-                            "arm's by 0.6003 to the hips' 0.6003, its mirror face the hips'; no "
-                            "bone is related to both); the chest bone Node_11 gets no face",
+    ("Fox", None): "agreement 0.7495 < 0.75 (gross 0.84% and islands met): the artist gives the "
+                   "lower belly and the flanks over the legs' joints to the hip bone; its belly "
+                   "region is cut off by the legs' and merges into the spine's",
+    ("RiggedFigure", None): "gross 2.03% > 1% (agreement 0.770 and islands met): every "
+                            "mirror-symmetric segmentation has gross >= 1.94% here (see "
+                            "test_rigged_figure_..._symmetric_bound)",
 }
 
 
@@ -92,3 +92,47 @@ def test_procedural_animal_leaf_end_captures_nothing_far(extension):
     body_and_head = row["reference"] <= 3  # body, head and ear bones
     assert not (row["owner"][body_and_head] == foot).any()
     assert row["gross"] == 0.0 and row["stray_islands"] == 0
+
+
+def _mirror_gross_bound(row):
+    """Least gross error (fraction of the area) of any segmentation symmetric under x -> -x:
+    a face and its mirror image get mirror bones, so a pair whose references admit no bone X
+    related to the one with mirror(X) related to the other has at least the smaller face wrong
+    (pairs of faces that are exact mirror images; the rig's bones are)."""
+    from scipy.spatial import cKDTree
+
+    from simplex_deform.bench import segmentation_bench
+    from simplex_deform.core import segmentation as seg
+    from simplex_deform.core.mesh import triangulate_polygons
+
+    flip = np.array([-1.0, 1.0, 1.0])
+    corners, starts, totals = row["polygons"]
+    tris, tri_face = triangulate_polygons(corners, starts, totals)
+    centroids, areas = seg.face_centroids_and_areas(row["vertices"], tris, tri_face, len(starts))
+    size = float(np.linalg.norm(np.ptp(row["vertices"], axis=0)))
+    dist, twin = cKDTree(centroids).query(centroids * flip)
+    sk = row["skeleton"]
+    bone_dist, bone_twin = cKDTree(sk.heads).query(sk.heads * flip)
+    assert bone_dist.max() < 1e-3 * size  # the rig is symmetric
+    rel = segmentation_bench.related(sk.parents)
+    ref = row["reference"]
+    # A bone X gross-free for face f whose mirror bone is gross-free for f's twin.
+    both = rel[ref] & rel[ref[twin]][:, bone_twin]
+    stuck = ~both.any(axis=1) & (dist < 1e-4 * size) & (np.arange(len(ref)) < twin)
+    return float(np.minimum(areas, areas[twin])[stuck].sum() / areas.sum())
+
+
+def test_rigged_figure_meets_the_agreement_and_misses_gross_only_by_its_symmetric_bound(
+        empty_scene):
+    """RiggedFigure's artist weights are not mirror-symmetric: a torso face (1.94% of the area)
+    is the right arm's by 0.6003 to the hips' 0.6003 and its mirror face the hips'. Every
+    mirror-symmetric segmentation therefore has gross >= that bound > 1%; ours has the
+    agreement target."""
+    from simplex_deform.bench import segmentation_bench
+
+    row = segmentation_bench.measure_rig(_data("RiggedFigure"), weights=False)
+    bound = _mirror_gross_bound(row)
+    assert 0.019 < bound < 0.02
+    assert bound <= row["gross"] <= bound + 0.002
+    assert row["agreement"] >= TARGETS[("RiggedFigure", None)][0]
+    assert row["stray_islands"] == 0

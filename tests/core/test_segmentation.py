@@ -122,6 +122,42 @@ def test_stray_island_joins_a_related_bone_before_a_longer_border():
         [False, True, True, False], [True, False, True, True],
         [True, True, False, False], [False, True, False, False]]
 
+
+def test_a_branching_bone_reaches_each_childs_joint_from_its_segment():
+    # Hips (0) pointing up at the spine (1), legs (2, 3) hanging from joints beside and below
+    # the hips' head, one beside its middle (4); the spine has one child (5), which gets nothing.
+    heads = [[0, 0, 1.0], [0, 0, 1.4], [0.2, 0, 0.9], [-0.2, 0, 0.9], [0.3, 0, 1.2],
+             [0, 0, 1.8]]
+    tails = [[0, 0, 1.4], [0, 0, 1.8], [0.2, 0, 0.0], [-0.2, 0, 0.0], [0.6, 0, 1.2],
+             [0, 0, 2.2]]
+    sk = Skeleton(heads, tails, [-1, 0, 0, 0, 0, 1])
+    h, t, bone = seg.branch_segments(sk, np.ones(6, bool))
+    assert bone.tolist() == [0, 0, 0]  # the spine's head is the hips' tail: no extra segment
+    np.testing.assert_allclose(t, [[0.2, 0, 0.9], [-0.2, 0, 0.9], [0.3, 0, 1.2]])
+    np.testing.assert_allclose(h, [[0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.2]])  # nearest points
+    # An inactive leg is no branch; with one child left beside the segment, none at all.
+    _, _, bone = seg.branch_segments(sk, np.array([1, 1, 0, 0, 1, 1], bool))
+    assert bone.tolist() == [0]
+    _, _, bone = seg.branch_segments(sk, np.array([1, 0, 0, 0, 1, 1], bool))
+    assert bone.tolist() == []
+
+
+def test_a_pelvis_owns_the_skin_between_its_legs_joints():
+    # A wide closed trunk: the hips bone up the middle, legs from joints at the sides below its
+    # head. The middle of the trunk's bottom, between the legs' joints, goes partly to the hips
+    # (they reach those joints); without the branches every face of it goes to a leg.
+    v, t = shapes.tube(rings=13, sides=16, radius=0.5, length=1.2)
+    sk = Skeleton([[0, 0, 0.5], [0.3, 0, 0.3], [-0.3, 0, 0.3]],
+                  [[0, 0, 1.2], [0.3, 0, -0.6], [-0.3, 0, -0.6]], [-1, 0, 0])
+    c = _centroids(v, t)
+    bottom = (c[:, 2] < 0.3) & (np.abs(c[:, 0]) < 0.1)
+    owner, _ = seg.segment(v, as_polygons(t), sk, crossings=brute_force_crossings(v, t),
+                           merge=False, whole_pieces=False)
+    plain, _ = seg.segment(v, as_polygons(t), sk, crossings=brute_force_crossings(v, t),
+                           merge=False, whole_pieces=False, branches=False)
+    assert bottom.sum() == 16
+    assert not (plain[bottom] == 0).any() and (owner[bottom] == 0).sum() >= 4
+
 def test_segments_from_imported_joints():
     # A root joint sitting on the hips, hips with a spine and a leg, a leaf head: tails guessed
     # along +Y by an importer, as glTF rigs come in.
