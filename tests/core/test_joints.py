@@ -122,5 +122,5 @@ def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees):
     for stretch in (0.0, 1.0):
         d = bind(v, t, owner, sk, **{**DEFAULTS, "bend_stretch": stretch})
         off[stretch] = np.linalg.norm(d.deform(transforms)[end] - placed, axis=1).mean()
-    assert off[0.0] > 0.02  # a band of 2.5 radii carries the end 1% of the tube's length off
+    assert off[0.0] > 0.1  # without it the end lands 5-12% of the tube's length off
     assert off[1.0] < 0.2 * off[0.0], off
