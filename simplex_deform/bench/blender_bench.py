@@ -151,7 +151,7 @@ def binding_mb(core_bindings):
     return {"binding_mb": arrays / 2**20 + factor, "phi_mb": phi / 2**20, "factor_mb": factor}
 
 
-SETTINGS = {"defaults": {}, "plain": {"twist": False, "joint_blend": 0.0}}
+SETTINGS = {"defaults": {}, "plain": {"twist": False, "joint_blend": 0.0, "limb_blend": 0.0}}
 
 
 def _bind_repeated(bind, unbind, repeats=BIND_REPEATS):
