@@ -113,6 +113,7 @@ class Drivers:
     # Bend stretch drivers (_DriverTable._stretch_drivers): 4 after the chains per pair.
     stretch_source: np.ndarray = None  # (E,) the chain driver whose map is stretched
     stretch_joint: np.ndarray = None  # (E,) the joint whose bend stretches it
+    stretch_limits: np.ndarray = None  # (J, 2) max h' and max h'|l| of each joint's band
 
     @property
     def chains(self):
@@ -246,20 +247,24 @@ class _DriverTable:
         if on.any():
             self.stretch.append((points[on], drivers[on], weights[on], joints[on], bend[on]))
 
-    def _stretch_drivers(self):
+    def _stretch_drivers(self, n_joints):
         """The bend stretch as 4 linear drivers per (driver, joint) pair: M_D's stretch term
         M_D (I + s d d^T) - M_D = s N, s = h' (2αμ) + Σ_k h' l_k (-αΔ n_k), so each band point
         adds weights w [h', h' l] to the pair's drivers (driver_transforms fills them)."""
+        limits = np.zeros((n_joints, 2))
         if not self.stretch:
-            return np.zeros((0, 2), np.int64), None
+            return np.zeros((0, 2), np.int64), None, limits
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
+        # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze).
+        np.maximum.at(limits[:, 0], jnt, bend[:, 0])
+        np.maximum.at(limits[:, 1], jnt, bend[:, 0] * np.linalg.norm(bend[:, 1:], axis=1))
         pairs, back = unique_rows(np.stack([drv, jnt], axis=1))
         first = self.count + 4 * back
         coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
         rows = np.repeat(pts, 4)
         cols = (first[:, None] + np.arange(4)).ravel()
         vals = (w[:, None] * coef).ravel()
-        return pairs, (rows, cols, vals)
+        return pairs, (rows, cols, vals), limits
 
     def drivers(self, n_points, joints, samples):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
@@ -271,7 +276,7 @@ class _DriverTable:
                                                     dtype=a.dtype)], axis=1) for a in parts]
             return np.concatenate(parts)
 
-        pairs, links = self._stretch_drivers()
+        pairs, links, limits = self._stretch_drivers(joints.count)
         rows, cols, vals = (list(x) for x in (self.rows, self.cols, self.vals))
         if links is not None:
             rows.append(links[0])
@@ -294,7 +299,8 @@ class _DriverTable:
             dst[rows[0], slot[rows]] = src[rows]
         return Drivers(column(0), column(1), column(2), packed[0], packed[1], packed[2],
                        packed[3], column(7), joints.parent, joints.child, weights,
-                       samples.radius, samples.width, pairs[:, 0].copy(), pairs[:, 1].copy())
+                       samples.radius, samples.width, pairs[:, 0].copy(), pairs[:, 1].copy(),
+                       limits)
 
 
 def _plain_drivers(table, pts, owner, twist_joint, t, levels):
@@ -585,12 +591,26 @@ def _bend_parameters(quat):
     return angle, axis, mu
 
 
+SQUEEZE_FLOOR = 0.3
+
+
+def _stretch_share(alpha, angle, mu, limits):
+    """(J,) the bend stretch's share per joint this frame: `alpha`, less where the band's
+    most squeezed face would shrink along the limb below SQUEEZE_FLOOR (σ = 1 + α h'(2μ − Δ n·l)
+    >= 1 + α (2μ max h' − Δ max h'|l|)): a bend too strong for its band then rounds instead of
+    turning the inside of the bend inside out. (Capping only the bending term, −Δ n·l, lost
+    volume: the tube at 135° kept 0.64.)"""
+    worst = 2.0 * mu * limits[:, 0] - angle * limits[:, 1]  # <= 0
+    cap = np.where(worst < 0, (1.0 - SQUEEZE_FLOOR) / np.maximum(-worst, 1e-12), np.inf)
+    return np.minimum(alpha, cap)
+
+
 def _stretch_transforms(skeleton, drivers, settings, chains, g_quat):
     """(4E, 3, 4) the bend stretch drivers (_DriverTable._stretch_drivers): for the pair
     (driver D, joint j), N = M_D's linear part applied to d d^T (x − J) (d the limb's rest
     direction, J the joint), times 2αμ_j and −αΔ_j n_j (_bend_parameters)."""
     angle, axis, mu = _bend_parameters(g_quat)
-    alpha = settings.bend_stretch
+    share = _stretch_share(settings.bend_stretch, angle, mu, drivers.stretch_limits)
     j = drivers.stretch_joint
     d = bandlib.limb_direction(skeleton, drivers.joint_parent[j], drivers.joint_child[j])
     md = np.einsum("kij,kj->ki", chains[drivers.stretch_source, :, :3], d)
@@ -598,8 +618,8 @@ def _stretch_transforms(skeleton, drivers, settings, chains, g_quat):
     n = np.zeros((len(j), 3, 4))
     n[:, :, :3] = md[:, :, None] * d[:, None, :]
     n[:, :, 3] = -md * (d * pivot).sum(axis=1)[:, None]
-    coef = np.concatenate([2.0 * alpha * mu[j][:, None],
-                           -alpha * angle[j][:, None] * axis[j]], axis=1)  # (E, 4)
+    coef = np.concatenate([2.0 * mu[j][:, None], -angle[j][:, None] * axis[j]], axis=1)
+    coef *= share[j][:, None]  # (E, 4)
     return (coef[:, :, None, None] * n[:, None]).reshape(-1, 3, 4)
 
 

@@ -124,3 +124,23 @@ def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees):
         off[stretch] = np.linalg.norm(d.deform(transforms)[end] - placed, axis=1).mean()
     assert off[0.0] > 0.1  # without it the end lands 5-12% of the tube's length off
     assert off[1.0] < 0.2 * off[0.0], off
+
+
+def test_a_bend_too_strong_for_its_band_is_squeezed_no_further_than_the_floor(monkeypatch):
+    """At 135° a thin tube's band (2.5 radii) cannot take the whole bend stretch: its inside
+    would be asked to shrink past zero and turn inside out. The share is capped per joint and
+    frame (targets._stretch_share) so no face shrinks along the limb below SQUEEZE_FLOOR."""
+    from simplex_deform.core import targets
+
+    v, t = shapes.tube(rings=40, sides=16, radius=0.25, length=2.0)
+    sk = shapes.chain_skeleton(2, 2.0)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    transforms = joint_rotation(2, 1, X, 135.0, sk.heads[1])
+    floor = targets.SQUEEZE_FLOOR
+    folds = {}
+    for value in (floor, -np.inf):
+        monkeypatch.setattr(targets, "SQUEEZE_FLOOR", value)
+        x = bind(v, t, owner, sk, **DEFAULTS).deform(transforms)
+        folds[value] = metrics.fold_overs(v, x, t)
+    assert folds[-np.inf] > 0, folds  # the full share folds the inside of the bend
+    assert folds[floor] == 0, folds
