@@ -23,26 +23,23 @@ from ..core.mesh import triangulate_polygons
 from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND
 
 DEFAULTS = "SD defaults"
-BONE_BAND = "SD bone band"
-_LIMB = dict(band="limb", blend_map="face")
-_DEFAULT = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
-                bend_stretch=DEFAULT_BEND_STRETCH, **_LIMB)
+LIMB = "SD limb band"
+_LIMB = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
+             bend_stretch=DEFAULT_BEND_STRETCH, band="limb", blend_map="face")
 SD_VARIANTS = {  # name: core.deformer.bind options
-    # The extension's defaults: anchored, twist spreading, the limb band of 2.5 radii with 0.8
-    # of the bend stretch.
-    DEFAULTS: _DEFAULT,
-    # The defaults before issue 11's band: 0.5 bone lengths, each point about the joint.
-    BONE_BAND: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
-                    blend_map="joint"),
-    "SD no bend stretch": {**_DEFAULT, "bend_stretch": 0.0},
-    "SD bend stretch 0.6": {**_DEFAULT, "bend_stretch": 0.6},
-    "SD bend stretch 1": {**_DEFAULT, "bend_stretch": 1.0},
-    "SD limb band 2": {**_DEFAULT, "joint_blend": 2.0},
-    "SD limb band 3": {**_DEFAULT, "joint_blend": 3.0},
-    "SD no twist": {**_DEFAULT, "twist": False},
-    "SD β 10": {**_DEFAULT, "energy": "beta", "beta": 10.0},
-    "SD β 10, bend stretch 0.6": {**_DEFAULT, "energy": "beta", "beta": 10.0,
-                                  "bend_stretch": 0.6},
+    # The extension's defaults: anchored, twist spreading, the bone band of 0.5 bone lengths,
+    # each point turning about the joint.
+    DEFAULTS: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
+                   blend_map="joint"),
+    # Joint Band: Limb Radius with its settings: 2.5 radii, 0.8 of the bend stretch.
+    LIMB: _LIMB,
+    "SD limb, no bend stretch": {**_LIMB, "bend_stretch": 0.0},
+    "SD limb, bend stretch 0.6": {**_LIMB, "bend_stretch": 0.6},
+    "SD limb, bend stretch 1": {**_LIMB, "bend_stretch": 1.0},
+    "SD limb band 2": {**_LIMB, "joint_blend": 2.0},
+    "SD limb band 3": {**_LIMB, "joint_blend": 3.0},
+    "SD limb, no twist": {**_LIMB, "twist": False},
+    "SD limb, β 10": {**_LIMB, "energy": "beta", "beta": 10.0},
     "SD paper": dict(energy="anchor", twist=False, joint_blend=0.0),
 }
 LBS, DQS, CS = "LBS", "DQS", "LBS + CS"
