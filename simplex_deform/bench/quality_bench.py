@@ -52,7 +52,7 @@ ANIMATED = (("CesiumMan", None), ("Fox", None), ("RiggedFigure", None))
 ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
-PICTURE_METHODS = (LBS, CS, DEFAULTS)
+PICTURE_METHODS = (LBS, CS, DEFAULTS, LIMB)
 
 
 # ---- the Blender layer: every bpy-facing call of the bench is in this section -------------
@@ -526,7 +526,8 @@ def _animated_rows(label, obj, arm, action_name, method_names, say, out_dir, cur
 
 
 def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0)):
-    """LBS | LBS + Corrective Smooth | Simplex Deform (defaults) of one pose, Workbench."""
+    """LBS | LBS + Corrective Smooth | Simplex Deform (defaults) | the limb band, of one pose,
+    Workbench."""
     import bpy
 
     from ..blender import render
