@@ -18,7 +18,7 @@ from .constrained import precompute
 from .errors import EmptyMeshError, InvalidInputError, OwnershipError, SingularSystemError
 from .skeleton import as_transforms, bone_depths
 from .system import CORNERS, assemble, build_simplices
-from .targets import TargetSettings, build_drivers, driver_transforms
+from .targets import TargetSettings, build_drivers, driver_transforms, stretch_axes
 
 ENERGIES = ("anchor", "beta")
 PATHS = ("auto", "solve", "phi")
@@ -428,8 +428,15 @@ class SimplexDeformer:
         self.phi_dtype = np.dtype(np.float64)
         self._stride = self.dim + 1
         self._k_total = self.drivers.count + external_drivers
+        # θ: a block per driver and external driver, then the bend stretch vectors (theta).
+        self._theta_rows = self._stride * self._k_total + self.drivers.stretch_terms
+        self._stretch_axis = None
+        if self.drivers.stretch_terms:
+            d, offset = stretch_axes(skeleton, self.drivers)
+            self._stretch_axis = np.concatenate([d[:, :self.dim], -offset[:, None]], axis=1)
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(targets.points, self.drivers.point_weights)
+        point_map = self._point_map(targets.points, self.drivers.point_weights,
+                                    self.drivers.stretch_weights)
         n_simplex = system.to_rhs.shape[1]
         fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
@@ -462,10 +469,12 @@ class SimplexDeformer:
         """K_ff, the matrix that is factorised (benchmarks report its fill)."""
         return self.split.free_matrix
 
-    def _point_map(self, points, weights):
-        """Sparse (P, stride K) map from θ to the points' positions: row p holds
-        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']). `weights` a
-        (P, K) sparse matrix; built as CSR directly from its CSR rows (no COO sort)."""
+    def _point_map(self, points, weights, stretch_weights=None):
+        """Sparse (P, rows of θ) map from θ to the points' positions: row p holds
+        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']), then
+        w_pe (d_j·u_p − d_j·J_j) on the bend stretch vectors of each pair e = (driver, joint j)
+        (targets._stretch_vectors). `weights` a (P, K) sparse matrix, `stretch_weights` (P, 4E)
+        (None: no stretch); built as CSR directly from their CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
         weights = sp.csr_matrix(weights)
         weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
@@ -475,27 +484,40 @@ class SimplexDeformer:
         u[:, d] = 1.0
         vals = (weights.data[:, None] * u[row]).ravel()
         cols = (stride * weights.indices[:, None] + np.arange(stride)).ravel()
-        return sp.csr_matrix((vals, cols, stride * weights.indptr),
-                             shape=(len(points), stride * self._k_total))
+        out = sp.csr_matrix((vals, cols, stride * weights.indptr),
+                            shape=(len(points), stride * self._k_total))
+        if not self.drivers.stretch_terms:
+            return out
+        if stretch_weights is None:
+            stretch = sp.csr_matrix((len(points), self.drivers.stretch_terms))
+        else:
+            stretch = sp.csr_matrix(stretch_weights, copy=True)
+            row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr))
+            stretch.data *= (u[row] * self._stretch_axis[stretch.indices // 4]).sum(axis=1)
+        return sp.hstack([out, stretch], format="csr")
 
     # ---- per frame -------------------------------------------------------------------------
 
     def theta(self, bone_transforms=None, external_transforms=None):
-        """Stacked driver parameters θ ((d+1) K, d) for one pose."""
+        """Stacked driver parameters θ for one pose, (rows, d): each driver's and external
+        driver's block [M'^T; T'] (d+1 rows), then the 4E bend stretch vectors."""
         d = self.dim
         parts = []
+        stretch = np.zeros((0, 3))
         if self.drivers.count:
             if self.skeleton is not None:
                 bones = as_transforms(bone_transforms, self.skeleton.count)
             else:
                 bones = np.zeros((0, 3, 4))
-            parts.append(driver_transforms(self.skeleton, bones, self.drivers, self.settings))
+            chains, stretch = driver_transforms(self.skeleton, bones, self.drivers,
+                                                self.settings)
+            parts.append(chains)
         if self.external_drivers:
             parts.append(as_transforms(external_transforms, self.external_drivers,
                                        "pin target transforms"))
         maps = np.concatenate(parts, axis=0)
-        block = np.concatenate([np.swapaxes(maps[:, :d, :d], 1, 2), maps[:, None, :d, 3]], axis=1)
-        return block.reshape(-1, d)
+        block = np.swapaxes(maps[:, :d, list(range(d)) + [3]], 1, 2)
+        return np.concatenate([block.reshape(-1, d), stretch[:, :d]])
 
     def target_points(self, bone_transforms=None, external_transforms=None):
         """Ideal positions (m, d+1, d) of every simplex point under its face's map: the targets
@@ -504,8 +526,10 @@ class SimplexDeformer:
         # The simplex points' map is rebuilt here rather than held by every binding (45 MB of
         # the 150k-vertex CesiumMan's): frames never need it.
         n_simplex = CORNERS * len(self.triangles)
+        stretch = self.drivers.stretch_weights
         point_map = self._point_map(self.rest[self.triangles].reshape(-1, 3),
-                                    self.drivers.point_weights[:n_simplex])
+                                    self.drivers.point_weights[:n_simplex],
+                                    None if stretch is None else stretch[:n_simplex])
         return (point_map @ theta).reshape(len(self.triangles), CORNERS, -1)
 
     def deform(self, bone_transforms=None, external_transforms=None, path=None):
@@ -531,13 +555,13 @@ class SimplexDeformer:
     # ---- path choice ------------------------------------------------------------------------
 
     def phi_bytes(self):
-        return self.phi_dtype.itemsize * len(self.rest) * self._stride * self._k_total
+        return self.phi_dtype.itemsize * len(self.rest) * self._theta_rows
 
     def build_phi(self):
         """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3), a block of
         columns at a time straight into Φ's dtype: the bind's peak holds Φ plus one block,
         not Φ in float64 and the dense right-hand sides besides."""
-        columns = self._stride * self._k_total
+        columns = self._theta_rows
         phi = np.empty((len(self.rest), columns), dtype=self.phi_dtype)
         fixed_map = self._fixed_map.tocsc()
         rhs_map = self._rhs_map.tocsc()
@@ -553,10 +577,11 @@ class SimplexDeformer:
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
         is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3)."""
         report = self.report
-        theta = np.tile(np.eye(self._stride, self.dim), (self._k_total, 1))
+        theta = np.concatenate([np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
+                                np.zeros((self.drivers.stretch_terms, self.dim))])
         solve_time = _best_time(lambda: self._positions(theta, "solve"))
         report.frame_seconds["solve"] = solve_time
-        est_phi_bind = solve_time * self._stride * self._k_total / self.dim
+        est_phi_bind = solve_time * self._theta_rows / self.dim
         want_phi = path == "phi" or (
             path == "auto" and self.phi_bytes() <= phi_memory and est_phi_bind <= PHI_BIND_BUDGET
         )

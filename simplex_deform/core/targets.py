@@ -110,18 +110,20 @@ class Drivers:
     point_weights: sp.csr_matrix  # (P, K) rows sum to 1
     band_radius: np.ndarray = None  # (J,) the limb's radius at each joint (0: no band)
     band_width: np.ndarray = None  # (J,) half-width of each joint's band
-    # Bend stretch drivers (_DriverTable._stretch_drivers): 4 after the chains per pair.
-    stretch_source: np.ndarray = None  # (E,) the chain driver whose map is stretched
+    # The bend stretch of (driver, joint) pairs (_DriverTable._stretch_terms): 4 vector terms
+    # per pair, stretch_weights (P, 4E) the points' weights on them.
+    stretch_source: np.ndarray = None  # (E,) the driver whose map is stretched
     stretch_joint: np.ndarray = None  # (E,) the joint whose bend stretches it
-
-    @property
-    def chains(self):
-        return len(self.owner)
+    stretch_weights: sp.csr_matrix = None
+    plan: "ChainPlan" = None  # how a frame evaluates the chains (chain_plan)
 
     @property
     def count(self):
-        extra = 0 if self.stretch_source is None else 4 * len(self.stretch_source)
-        return len(self.owner) + extra
+        return len(self.owner)
+
+    @property
+    def stretch_terms(self):
+        return 0 if self.stretch_source is None else 4 * len(self.stretch_source)
 
     @property
     def t(self):
@@ -184,7 +186,8 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
         pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
         _chain_drivers(table, band, samples, p_owner, p_head, twist, t, piece[point_face],
                        joints, skeleton, pivot, settings)
-    return table.drivers(len(points), joints, samples)
+    quantised = settings.levels is not None and settings.blend_map != "bone"
+    return table.drivers(len(points), joints, samples, quantised)
 
 
 def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t, centroids):
@@ -246,22 +249,24 @@ class _DriverTable:
         if on.any():
             self.stretch.append((points[on], drivers[on], weights[on], joints[on], bend[on]))
 
-    def _stretch_drivers(self):
-        """The bend stretch as 4 linear drivers per (driver, joint) pair: M_D's stretch term
-        M_D (I + s d d^T) - M_D = s N, s = h' (2αμ) + Σ_k h' l_k (-αΔ n_k), so each band point
-        adds weights w [h', h' l] to the pair's drivers (driver_transforms fills them)."""
+    def _stretch_terms(self, n_points):
+        """The bend stretch of each (driver D, joint j) pair as 4 vector terms (DESIGN.md
+        §1.2): M_D's stretch M_D (I + s d d^T) - M_D moves a point x by s (d·(x − J)) M_D d,
+        s = h' (2αμ) + Σ_k h' l_k (-αΔ n_k), so each band point weighs the pair's terms
+        c_k M_D d (_stretch_vectors) by w [h', h' l] (d·(x − J) is the deformer's)."""
         if not self.stretch:
-            return np.zeros((0, 2), np.int64), None
+            return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0))
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
         pairs, back = unique_rows(np.stack([drv, jnt], axis=1))
-        first = self.count + 4 * back
         coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
         rows = np.repeat(pts, 4)
-        cols = (first[:, None] + np.arange(4)).ravel()
+        cols = (4 * back[:, None] + np.arange(4)).ravel()
         vals = (w[:, None] * coef).ravel()
-        return pairs, (rows, cols, vals)
+        weights = sp.csr_matrix((vals, (rows, cols)), shape=(n_points, 4 * len(pairs)))
+        weights.eliminate_zeros()
+        return pairs, weights
 
-    def drivers(self, n_points, joints, samples):
+    def drivers(self, n_points, joints, samples, quantised):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
 
         def column(i, fill=0.0):
@@ -271,15 +276,10 @@ class _DriverTable:
                                                     dtype=a.dtype)], axis=1) for a in parts]
             return np.concatenate(parts)
 
-        pairs, links = self._stretch_drivers()
-        rows, cols, vals = (list(x) for x in (self.rows, self.cols, self.vals))
-        if links is not None:
-            rows.append(links[0])
-            cols.append(links[1])
-            vals.append(links[2])
+        pairs, stretch_weights = self._stretch_terms(n_points)
         weights = sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(n_points, self.count + 4 * len(pairs)))
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+            shape=(n_points, self.count))
         weights.eliminate_zeros()
         step_joint, step_h, step_tau, step_hf = column(3, -1), column(4), column(5), column(6)
         # Drop identity steps (a joint at h = 0 with no twist) and pack the rest to the front,
@@ -292,9 +292,12 @@ class _DriverTable:
             [np.zeros((len(keep), width)) for _ in range(3)]
         for dst, src in zip(packed, (step_joint, step_h, step_tau, step_hf), strict=True):
             dst[rows[0], slot[rows]] = src[rows]
-        return Drivers(column(0), column(1), column(2), packed[0], packed[1], packed[2],
-                       packed[3], column(7), joints.parent, joints.child, weights,
-                       samples.radius, samples.width, pairs[:, 0].copy(), pairs[:, 1].copy())
+        base, base_joint, base_twist, pivot = column(0), column(1), column(2), column(7)
+        plan = chain_plan(base, base_joint, base_twist, *packed, pivot, quantised)
+        return Drivers(base, base_joint, base_twist, packed[0], packed[1], packed[2],
+                       packed[3], pivot, joints.parent, joints.child, weights,
+                       samples.radius, samples.width, pairs[:, 0].copy(), pairs[:, 1].copy(),
+                       stretch_weights, plan)
 
 
 def _plain_drivers(table, pts, owner, twist_joint, t, levels):
@@ -458,11 +461,13 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
         for ts, ws in zip(sample, weight, strict=True):
             tau_s = np.where(owner_step[None, :], ts[:, None], tau)
             bt = ts - 1.0 if base_joint >= 0 else np.zeros(n)
-            rows = np.concatenate([h, hf, tau_s, bt[:, None]], axis=1)
+            # Quantised steps turn by the face's fraction hf alone (chain_plan): drivers
+            # that differ only in the points' own h are one.
+            rows = np.concatenate([hf, tau_s, bt[:, None]], axis=1)
             uniq, first, back = unique_rows(rows, return_index=True)
             k = len(uniq)
             ids = table.add(np.full(k, base), np.full(k, base_joint), bt[first],
-                            (np.tile(js_arr, (k, 1)), h[first], tau_s[first], hf[first]))
+                            (np.tile(js_arr, (k, 1)), hf[first], tau_s[first], hf[first]))
             keep = ws > 0
             table.link(pts[keep], ids[back[keep]], ws[keep])
             for s, j in enumerate(js_arr if stretch else ()):
@@ -492,77 +497,126 @@ def _twist_about(skeleton, bone, angle):
     return _affine(r, head - np.einsum("kij,kj->ki", r, head))
 
 
+@dataclass(frozen=True)
+class ChainPlan:
+    """How a frame evaluates the driver chains (DESIGN.md §1.3): a chain is its base's map
+    times its steps' maps, each taken from small per-frame tables of distinct factors, and
+    chains that share a prefix share its product (a trie, one level per step)."""
+
+    base_owner: np.ndarray  # (B,) distinct bases: bone (-1: the rest shape), twist joint
+    base_joint: np.ndarray  # (B,) and fraction of its twist (Drivers.base_*)
+    base_twist: np.ndarray  # (B,)
+    power_joint: np.ndarray  # (G,) distinct joint maps raised to a fraction: the joint,
+    power_h: np.ndarray  # (G,) the fractions h and h_face and the pivot (_step_factors)
+    power_h_face: np.ndarray  # (G,)
+    power_pivot: np.ndarray  # (G, 3)
+    twist_joint: np.ndarray  # (W,) distinct child twists Tw_c(τ φ): the joint, τ
+    twist_tau: np.ndarray  # (W,)
+    step_power: np.ndarray  # (F,) distinct steps: the power times the twist (-1: none)
+    step_twist: np.ndarray  # (F,)
+    level_parent: tuple  # per step s, the trie's new nodes: the prefix node they extend
+    level_step: tuple  # and the step they apply (nodes 0..B-1 are the bases)
+    chain_node: np.ndarray  # (K,) the node of each chain
+
+    @property
+    def nodes(self):
+        return len(self.base_owner) + sum(len(p) for p in self.level_parent)
+
+
+def chain_plan(owner, base_joint, base_twist, step_joint, step_h, step_twist, step_h_face,
+               pivot, quantised):
+    """The ChainPlan of K chains (Drivers' arrays, steps packed to the front). Quantised
+    steps ("face"/"joint" with levels) turn by h_face alone about the joint, so h := h_face
+    and the pivot does not matter (_step_factors)."""
+    _, first, chain_base = unique_rows(np.stack([owner, base_joint, base_twist], axis=1),
+                                       return_index=True)
+    on = step_joint >= 0
+    joint, h, hf, tau = step_joint[on], (step_h_face if quantised else step_h)[on], \
+        step_h_face[on], step_twist[on]
+    pivot = np.zeros_like(pivot) if quantised else pivot
+    q = np.broadcast_to(pivot[:, None], on.shape + (3,))[on]
+    _, power_first, power = unique_rows(np.column_stack([joint, h, hf, q]), return_index=True)
+    turn = tau != 0
+    twist = np.full(len(joint), -1, np.int64)
+    _, twist_first, twist[turn] = unique_rows(np.stack([joint[turn], tau[turn]], axis=1),
+                                              return_index=True)
+    twist_first = np.nonzero(turn)[0][twist_first]
+    steps, factor_on = unique_rows(np.stack([power, twist], axis=1))
+    factor = np.full(on.shape, -1, np.int64)
+    factor[on] = factor_on
+    node = chain_base.copy()
+    start = len(first)
+    parents, level_steps = [], []
+    for s in range(on.shape[1]):  # steps are packed to the front
+        live = np.nonzero(factor[:, s] >= 0)[0]
+        if not len(live):
+            break
+        links, back = unique_rows(np.stack([node[live], factor[live, s]], axis=1))
+        parents.append(links[:, 0])
+        level_steps.append(links[:, 1])
+        node[live] = start + back
+        start += len(links)
+    return ChainPlan(owner[first], base_joint[first], base_twist[first],
+                     joint[power_first], h[power_first], hf[power_first], q[power_first],
+                     joint[twist_first], tau[twist_first], steps[:, 0], steps[:, 1],
+                     tuple(parents), tuple(level_steps), node)
+
+
 def driver_transforms(skeleton, transforms, drivers, settings):
-    """The (K, 3, 4) target of every driver for one pose (module docstring)."""
-    out = np.tile(np.eye(3, 4), (drivers.chains, 1, 1))
-    owned = drivers.owner >= 0
-    if not owned.any():
-        return out
-    if settings.is_plain:
-        out[owned] = transforms[drivers.owner[owned]]
-        return out
+    """For one pose: the (K, 3, 4) map of every driver chain (module docstring) and the
+    (4E, 3) bend stretch vectors of the (driver, joint) pairs (_stretch_vectors)."""
+    plan = drivers.plan
     bones = _affine(transforms[:, :, :3], transforms[:, :, 3])
     jp, jc = drivers.joint_parent, drivers.joint_child
-    phi = joint_twists(skeleton, transforms, jp, jc) if settings.twist and len(jc) \
-        else np.zeros(len(jc))
-    idx = np.nonzero(owned)[0]
-    a = bones[drivers.owner[idx]]
-    bj = drivers.base_joint[idx]
-    tw = bj >= 0
+    twist = settings.twist and not settings.is_plain and len(jc)
+    phi = joint_twists(skeleton, transforms, jp, jc) if twist else np.zeros(len(jc))
+    nodes = np.empty((plan.nodes, 4, 4))
+    base = nodes[:len(plan.base_owner)]
+    base[:] = np.eye(4)
+    owned = plan.base_owner >= 0
+    base[owned] = bones[plan.base_owner[owned]]
+    tw = plan.base_joint >= 0
     if tw.any():
-        a[tw] = a[tw] @ _twist_about(skeleton, jc[bj[tw]], drivers.base_twist[idx][tw] *
-                                     phi[bj[tw]])
-    if drivers.step_joint.shape[1] and len(jc):
+        bj = plan.base_joint[tw]
+        base[tw] = base[tw] @ _twist_about(skeleton, jc[bj], plan.base_twist[tw] * phi[bj])
+    if len(jc) and (len(plan.step_power) or drivers.stretch_terms):
         # G_j = F_a^-1 F_c Tw_c(-φ): the joint's relative map without the child's own twist.
         g = np.linalg.inv(bones[jp]) @ bones[jc] @ _twist_about(skeleton, jc, -phi)
         g_rot, g_stretch = polar(g[:, :3, :3])
         g_quat = quat_from_matrix(g_rot)
-        pivot = skeleton.heads[jc]
-        moved = np.einsum("kij,kj->ki", g[:, :3, :3], pivot) + g[:, :3, 3] - pivot
-        quantised = settings.levels is not None and settings.blend_map != "bone"
-        if quantised:
-            # h is on a grid of H_LEVELS: G_j^h for every joint and level, once per frame.
-            levels = np.linspace(0.0, 1.0, H_LEVELS + 1)
-            jj = np.repeat(np.arange(len(jc)), H_LEVELS + 1)
-            hh = np.tile(levels, len(jc))
-            lin = _fraction(g_quat[jj], g_stretch[jj], hh)
-            p = pivot[jj]
-            table = _affine(lin, p + hh[:, None] * moved[jj] - np.einsum("kij,kj->ki", lin, p))
-        step_joint = drivers.step_joint[idx]
-        for s in range(step_joint.shape[1]):
-            js = step_joint[:, s]
-            on = np.nonzero(js >= 0)[0]
-            if not len(on):
-                break  # steps are packed to the front (_DriverTable.drivers)
-            j = js[on]
-            d = idx[on]
-            hf = drivers.step_h_face[d, s]
-            if quantised:
-                step = table[j * (H_LEVELS + 1) + np.rint(hf * H_LEVELS).astype(np.int64)]
-            else:
-                h = drivers.step_h[d, s]
-                lin = _fraction(g_quat[j], g_stretch[j], h)
-                # The point turns with its own fraction about the driver's pivot q, which
-                # the fraction hf places: S(x) = L_h (x - q) + G^hf(q), G^hf(q) =
-                # L_hf (q - p_j) + p_j + hf d_j. At h = hf this is G^h itself ("face",
-                # "joint"); "bone": q on the owner's bone, hf 0 or 1 (the bone's own side).
-                q = drivers.pivot[d]
-                lin_f = _fraction(g_quat[j], g_stretch[j], hf) if settings.blend_map == "bone" \
-                    else lin
-                p = pivot[j]
-                placed = np.einsum("kij,kj->ki", lin_f, q - p) + p + hf[:, None] * moved[j]
-                step = _affine(lin, placed - np.einsum("kij,kj->ki", lin, q))
-            tau = drivers.step_twist[d, s]
-            turn = tau != 0
-            if turn.any():
-                step[turn] = step[turn] @ _twist_about(skeleton, jc[j[turn]],
-                                                       tau[turn] * phi[j[turn]])
-            a[on] = a[on] @ step
-    out[idx] = a[:, :3, :]
-    if drivers.count > drivers.chains:
-        out = np.concatenate([out, _stretch_transforms(skeleton, drivers, settings, out,
-                                                       g_quat)])
-    return out
+    if len(plan.step_power):
+        steps = _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi)
+        start = len(plan.base_owner)
+        for parent, step in zip(plan.level_parent, plan.level_step, strict=True):
+            nodes[start:start + len(parent)] = nodes[parent] @ steps[step]
+            start += len(parent)
+    chains = nodes[plan.chain_node, :3]
+    if not drivers.stretch_terms:
+        return chains, np.zeros((0, 3))
+    return chains, _stretch_vectors(skeleton, drivers, settings, chains, g_quat)
+
+
+def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi):
+    """(F, 4, 4) the map of each distinct step (ChainPlan): the joint's G_j raised to the
+    fraction h, then the child's spread twist Tw_c(τ φ_c)."""
+    j, h, hf, q = plan.power_joint, plan.power_h, plan.power_h_face, plan.power_pivot
+    joint = skeleton.heads[jc]
+    moved = np.einsum("kij,kj->ki", g[:, :3, :3], joint) + g[:, :3, 3] - joint
+    p = joint[j]
+    lin = _fraction(g_quat[j], g_stretch[j], h)
+    # The point turns with its own fraction about the driver's pivot q, which the fraction hf
+    # places: S(x) = L_h (x - q) + G^hf(q), G^hf(q) = L_hf (q - p_j) + p_j + hf d_j. At
+    # h = hf this is G^h itself ("face", "joint"; quantised, q = 0); "bone": q on the
+    # owner's bone, hf 0 or 1 (the bone's own side).
+    lin_f = _fraction(g_quat[j], g_stretch[j], hf) if settings.blend_map == "bone" else lin
+    placed = np.einsum("kij,kj->ki", lin_f, q - p) + p + hf[:, None] * moved[j]
+    step = _affine(lin, placed - np.einsum("kij,kj->ki", lin, q))[plan.step_power]
+    turn = plan.step_twist >= 0
+    if turn.any():
+        jt = plan.twist_joint
+        twist = _twist_about(skeleton, jc[jt], plan.twist_tau * phi[jt])
+        step[turn] = step[turn] @ twist[plan.step_twist[turn]]
+    return step
 
 
 BEND_QUADRATURE = 64
@@ -585,22 +639,27 @@ def _bend_parameters(quat):
     return angle, axis, mu
 
 
-def _stretch_transforms(skeleton, drivers, settings, chains, g_quat):
-    """(4E, 3, 4) the bend stretch drivers (_DriverTable._stretch_drivers): for the pair
-    (driver D, joint j), N = M_D's linear part applied to d d^T (x − J) (d the limb's rest
-    direction, J the joint), times 2αμ_j and −αΔ_j n_j (_bend_parameters)."""
-    angle, axis, mu = _bend_parameters(g_quat)
-    alpha = settings.bend_stretch
+def stretch_axes(skeleton, drivers):
+    """(E, 3) the limb's rest direction d_j of each (driver, joint) pair and (E,) d_j · J_j,
+    J_j the joint: the pair's stretch moves a point x by (d·x − d·J) times its vectors."""
     j = drivers.stretch_joint
     d = bandlib.limb_direction(skeleton, drivers.joint_parent[j], drivers.joint_child[j])
-    md = np.einsum("kij,kj->ki", chains[drivers.stretch_source, :, :3], d)
-    pivot = skeleton.heads[drivers.joint_child[j]]
-    n = np.zeros((len(j), 3, 4))
-    n[:, :, :3] = md[:, :, None] * d[:, None, :]
-    n[:, :, 3] = -md * (d * pivot).sum(axis=1)[:, None]
-    coef = np.concatenate([2.0 * alpha * mu[j][:, None],
-                           -alpha * angle[j][:, None] * axis[j]], axis=1)  # (E, 4)
-    return (coef[:, :, None, None] * n[:, None]).reshape(-1, 3, 4)
+    return d, (d * skeleton.heads[drivers.joint_child[j]]).sum(axis=1)
+
+
+def _stretch_vectors(skeleton, drivers, settings, chains, g_quat):
+    """(4E, 3) the bend stretch terms (_DriverTable._stretch_terms): for the pair (driver D,
+    joint j) the vectors c M_D d_j, c = (2αμ_j, −αΔ_j n_j) (_bend_parameters), d_j the
+    limb's rest direction."""
+    angle, axis, mu = _bend_parameters(g_quat)
+    alpha = settings.bend_stretch
+    coef = np.concatenate([2.0 * alpha * mu[:, None], -alpha * angle[:, None] * axis], axis=1)
+    d = bandlib.limb_direction(skeleton, drivers.joint_parent, drivers.joint_child)
+    # M_D d_j for every driver and joint at once (one small matrix product), then the pairs'.
+    md = (chains[:, :, :3].reshape(-1, 3) @ d.T).reshape(len(chains), 3, -1)
+    j = drivers.stretch_joint
+    md = md[drivers.stretch_source, :, j]
+    return (coef[j][:, :, None] * md[:, None, :]).reshape(-1, 3)
 
 
 def _fraction(quat, stretch, h):
