@@ -451,10 +451,18 @@ class SimplexDeformer:
              (np.nonzero(follow)[0], targets.follow_point[fixed][follow])),
             shape=(len(fixed), point_map.shape[0]),
         )
-        self._fixed_map = (selector @ point_map
-                           + self._point_map(self.rest[fixed], external)).tocsr()
-        self._rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex],
-                                     self._fixed_map).tocsr()
+        fixed_map = (selector @ point_map + self._point_map(self.rest[fixed], external)).tocsr()
+        rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex], fixed_map).tocsr()
+        # A frame applies the drivers' columns as they are and the bend stretch's through
+        # StretchMap (its terms are 4 frame coefficients times one vector per pair).
+        blocks = self._stride * self._k_total
+        n_joints = len(self.drivers.joint_child)
+        self._fixed_map = fixed_map[:, :blocks]
+        self._rhs_map = rhs_map[:, :blocks]
+        self._fixed_stretch = StretchMap(fixed_map[:, blocks:], self.drivers.stretch_joint,
+                                         n_joints)
+        self._rhs_stretch = StretchMap(rhs_map[:, blocks:], self.drivers.stretch_joint,
+                                       n_joints)
 
     @property
     def fixed(self):
@@ -498,26 +506,44 @@ class SimplexDeformer:
 
     # ---- per frame -------------------------------------------------------------------------
 
-    def theta(self, bone_transforms=None, external_transforms=None):
-        """Stacked driver parameters θ for one pose, (rows, d): each driver's and external
-        driver's block [M'^T; T'] (d+1 rows), then the 4E bend stretch vectors."""
+    def _frame(self, bone_transforms=None, external_transforms=None):
+        """One pose's parameters: the stacked blocks [M'^T; T'] ((d+1) rows, d) of every
+        driver and external driver, and the bend stretch's (E, d) vectors and (J, 4)
+        coefficients (targets.driver_transforms)."""
         d = self.dim
         parts = []
-        stretch = np.zeros((0, 3))
+        vectors, coef = np.zeros((0, 3)), np.zeros((0, 4))
         if self.drivers.count:
             if self.skeleton is not None:
                 bones = as_transforms(bone_transforms, self.skeleton.count)
             else:
                 bones = np.zeros((0, 3, 4))
-            chains, stretch = driver_transforms(self.skeleton, bones, self.drivers,
-                                                self.settings)
+            chains, vectors, coef = driver_transforms(self.skeleton, bones, self.drivers,
+                                                      self.settings)
             parts.append(chains)
         if self.external_drivers:
             parts.append(as_transforms(external_transforms, self.external_drivers,
                                        "pin target transforms"))
-        maps = np.concatenate(parts, axis=0)
-        block = np.swapaxes(maps[:, :d, list(range(d)) + [3]], 1, 2)
-        return np.concatenate([block.reshape(-1, d), stretch[:, :d]])
+        blocks = np.empty((self._k_total, d + 1, d))
+        start = 0
+        for maps in parts:
+            blocks[start:start + len(maps), :d] = np.swapaxes(maps[:, :d, :d], 1, 2)
+            blocks[start:start + len(maps), d] = maps[:, :d, 3]
+            start += len(maps)
+        return blocks.reshape(-1, d), vectors[:, :d], coef
+
+    def _theta(self, frame):
+        """θ of a frame: its blocks, then the 4E bend stretch terms c_jk v_e."""
+        blocks, vectors, coef = frame
+        terms = np.einsum("ek,er->ekr", coef[self.drivers.stretch_joint], vectors) \
+            if self.drivers.stretch_terms else np.zeros((0, self.dim))
+        return np.concatenate([blocks, terms.reshape(-1, self.dim)])
+
+    def theta(self, bone_transforms=None, external_transforms=None):
+        """Stacked driver parameters θ for one pose, (rows, d): each driver's and external
+        driver's block [M'^T; T'] (d+1 rows), then the 4E bend stretch terms: every frame
+        is linear in θ (x = Φ θ, DESIGN.md §1.3)."""
+        return self._theta(self._frame(bone_transforms, external_transforms))
 
     def target_points(self, bone_transforms=None, external_transforms=None):
         """Ideal positions (m, d+1, d) of every simplex point under its face's map: the targets
@@ -534,20 +560,23 @@ class SimplexDeformer:
 
     def deform(self, bone_transforms=None, external_transforms=None, path=None):
         """Deformed vertex positions (n, 3) for one pose (bone transforms (B, 3|4, 4))."""
-        theta = self.theta(bone_transforms, external_transforms)
-        return self._positions(theta, path or self.report.path)
+        frame = self._frame(bone_transforms, external_transforms)
+        return self._positions(frame, path or self.report.path)
 
-    def _positions(self, theta, path):
+    def _positions(self, frame, path):
         if path == "phi":
             if self.phi is None:
                 raise InvalidInputError("the Φ path was not prepared for this bind")
-            xy = self.phi @ theta.astype(self.phi.dtype, copy=False)
+            xy = self.phi @ self._theta(frame).astype(self.phi.dtype, copy=False)
         else:
+            blocks, vectors, coef = frame
             xy = np.empty((len(self.rest), self.dim))
             if len(self.fixed):
-                xy[self.fixed] = self._fixed_map @ theta
+                xy[self.fixed] = self._fixed_map @ blocks + \
+                    self._fixed_stretch.apply(coef, vectors)
             if len(self.free):
-                xy[self.free] = self.split.solve_free(self._rhs_map @ theta)
+                rhs = self._rhs_map @ blocks + self._rhs_stretch.apply(coef, vectors)
+                xy[self.free] = self.split.solve_free(rhs)
         if self.dim == 3:
             return xy
         return np.concatenate([xy, self.rest[:, 2:]], axis=1)
@@ -563,8 +592,8 @@ class SimplexDeformer:
         not Φ in float64 and the dense right-hand sides besides."""
         columns = self._theta_rows
         phi = np.empty((len(self.rest), columns), dtype=self.phi_dtype)
-        fixed_map = self._fixed_map.tocsc()
-        rhs_map = self._rhs_map.tocsc()
+        fixed_map = sp.hstack([self._fixed_map, self._fixed_stretch.linear()], format="csc")
+        rhs_map = sp.hstack([self._rhs_map, self._rhs_stretch.linear()], format="csc")
         for start in range(0, columns, PHI_BLOCK_COLUMNS):
             block = slice(start, min(columns, start + PHI_BLOCK_COLUMNS))
             if len(self.fixed):
@@ -577,8 +606,9 @@ class SimplexDeformer:
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
         is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3)."""
         report = self.report
-        theta = np.concatenate([np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
-                                np.zeros((self.drivers.stretch_terms, self.dim))])
+        theta = (np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
+                 np.zeros((len(self.drivers.stretch_joint), self.dim)),
+                 np.zeros((len(self.drivers.joint_child), 4)))
         solve_time = _best_time(lambda: self._positions(theta, "solve"))
         report.frame_seconds["solve"] = solve_time
         est_phi_bind = solve_time * self._theta_rows / self.dim
@@ -597,6 +627,45 @@ class SimplexDeformer:
                 self.phi = None
         else:
             report.path = path
+
+
+class StretchMap:
+    """A sparse (rows, 4E) map of the bend stretch terms θ_ek = c_jk v_e (pair e of joint j,
+    targets.driver_transforms) held as (rows, E) with 4 values per entry: a frame first sums
+    each entry's values with its joint's coefficients c_j, then multiplies by the E vectors,
+    4x fewer products than on the 4E terms (DESIGN.md §1.3). Pairs come sorted by joint."""
+
+    def __init__(self, linear, pair_joint, n_joints):
+        linear = sp.coo_matrix(linear)
+        rows, pairs = linear.shape[0], linear.shape[1] // 4
+        col, row = linear.col.astype(np.int64), linear.row.astype(np.int64)
+        key, entry = np.unique(col // 4 * rows + row, return_inverse=True)
+        self.values = np.zeros((len(key), 4))
+        np.add.at(self.values, (entry, col % 4), linear.data)
+        indptr = np.searchsorted(key // rows, np.arange(pairs + 1))
+        # CSC: joint j's entries are one run of the data (pairs sorted by joint).
+        self.matrix = sp.csc_matrix((np.zeros(len(key)), key % rows, indptr),
+                                    shape=(rows, pairs))
+        self.joint_start = self.matrix.indptr[np.searchsorted(pair_joint,
+                                                               np.arange(n_joints + 1))]
+
+    def apply(self, coef, vectors):
+        """(rows, d) the map applied to one frame's terms c (J, 4), v (E, d)."""
+        if not len(self.values):
+            return 0.0
+        data = self.matrix.data
+        for j in np.nonzero(np.diff(self.joint_start))[0]:
+            run = slice(self.joint_start[j], self.joint_start[j + 1])
+            data[run] = self.values[run] @ coef[j]
+        return self.matrix @ vectors
+
+    def linear(self):
+        """The (rows, 4E) map itself, as CSC."""
+        m = self.matrix
+        pair = np.repeat(np.arange(m.shape[1]), np.diff(m.indptr))
+        cols = (4 * pair[:, None] + np.arange(4)).ravel()
+        return sp.csc_matrix((self.values.ravel(), (np.repeat(m.indices, 4), cols)),
+                             shape=(m.shape[0], 4 * m.shape[1]))
 
 
 def _best_time(run, repeats=TIMING_REPEATS):

@@ -253,11 +253,12 @@ class _DriverTable:
         """The bend stretch of each (driver D, joint j) pair as 4 vector terms (DESIGN.md
         §1.2): M_D's stretch M_D (I + s d d^T) - M_D moves a point x by s (d·(x − J)) M_D d,
         s = h' (2αμ) + Σ_k h' l_k (-αΔ n_k), so each band point weighs the pair's terms
-        c_k M_D d (_stretch_vectors) by w [h', h' l] (d·(x − J) is the deformer's)."""
+        c_k M_D d (driver_transforms) by w [h', h' l] (d·(x − J) is the deformer's)."""
         if not self.stretch:
             return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0))
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
-        pairs, back = unique_rows(np.stack([drv, jnt], axis=1))
+        pairs, back = unique_rows(np.stack([jnt, drv], axis=1))  # by joint (the deformer's)
+        pairs = pairs[:, ::-1]
         coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
         rows = np.repeat(pts, 4)
         cols = (4 * back[:, None] + np.arange(4)).ravel()
@@ -563,8 +564,10 @@ def chain_plan(owner, base_joint, base_twist, step_joint, step_h, step_twist, st
 
 
 def driver_transforms(skeleton, transforms, drivers, settings):
-    """For one pose: the (K, 3, 4) map of every driver chain (module docstring) and the
-    (4E, 3) bend stretch vectors of the (driver, joint) pairs (_stretch_vectors)."""
+    """For one pose: the (K, 3, 4) map of every driver chain (module docstring) and the bend
+    stretch of the (driver D, joint j) pairs as (E, 3) vectors M_D d_j and (J, 4) coefficients
+    c_j = (2αμ_j, −αΔ_j n_j) (_bend_parameters): the pair's 4 vector terms are c_jk M_D d_j
+    (_DriverTable._stretch_terms)."""
     plan = drivers.plan
     bones = _affine(transforms[:, :, :3], transforms[:, :, 3])
     jp, jc = drivers.joint_parent, drivers.joint_child
@@ -588,12 +591,14 @@ def driver_transforms(skeleton, transforms, drivers, settings):
         steps = _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi)
         start = len(plan.base_owner)
         for parent, step in zip(plan.level_parent, plan.level_step, strict=True):
-            nodes[start:start + len(parent)] = nodes[parent] @ steps[step]
+            np.matmul(np.take(nodes, parent, axis=0), np.take(steps, step, axis=0),
+                      out=nodes[start:start + len(parent)])
             start += len(parent)
-    chains = nodes[plan.chain_node, :3]
+    chains = np.take(nodes, plan.chain_node, axis=0)[:, :3]
     if not drivers.stretch_terms:
-        return chains, np.zeros((0, 3))
-    return chains, _stretch_vectors(skeleton, drivers, settings, chains, g_quat)
+        return chains, np.zeros((0, 3)), np.zeros((len(jc), 4))
+    return (chains, _stretched_axes(skeleton, drivers, chains),
+            _stretch_coefficients(settings, g_quat))
 
 
 def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi):
@@ -647,19 +652,25 @@ def stretch_axes(skeleton, drivers):
     return d, (d * skeleton.heads[drivers.joint_child[j]]).sum(axis=1)
 
 
-def _stretch_vectors(skeleton, drivers, settings, chains, g_quat):
-    """(4E, 3) the bend stretch terms (_DriverTable._stretch_terms): for the pair (driver D,
-    joint j) the vectors c M_D d_j, c = (2αμ_j, −αΔ_j n_j) (_bend_parameters), d_j the
-    limb's rest direction."""
+def _stretched_axes(skeleton, drivers, chains):
+    """(E, 3) M_D d_j of each (driver D, joint j) pair, d_j the limb's rest direction."""
+    d = np.zeros((len(drivers.joint_child), 4))  # (d_j, 0): M_D d_j = [M_D, T_D] (d_j, 0)
+    d[:, :3] = bandlib.limb_direction(skeleton, drivers.joint_parent, drivers.joint_child)
+    out = np.empty((len(drivers.stretch_joint), 3))
+    # Pairs are sorted by joint (_DriverTable._stretch_terms): one matrix-vector product each.
+    start = np.searchsorted(drivers.stretch_joint, np.arange(len(d) + 1))
+    for j in np.nonzero(np.diff(start))[0]:
+        run = slice(start[j], start[j + 1])
+        maps = np.take(chains, drivers.stretch_source[run], axis=0)
+        out[run] = (maps.reshape(-1, 4) @ d[j]).reshape(-1, 3)
+    return out
+
+
+def _stretch_coefficients(settings, g_quat):
+    """(J, 4) each joint's c_j = (2αμ_j, −αΔ_j n_j) (driver_transforms)."""
     angle, axis, mu = _bend_parameters(g_quat)
     alpha = settings.bend_stretch
-    coef = np.concatenate([2.0 * alpha * mu[:, None], -alpha * angle[:, None] * axis], axis=1)
-    d = bandlib.limb_direction(skeleton, drivers.joint_parent, drivers.joint_child)
-    # M_D d_j for every driver and joint at once (one small matrix product), then the pairs'.
-    md = (chains[:, :, :3].reshape(-1, 3) @ d.T).reshape(len(chains), 3, -1)
-    j = drivers.stretch_joint
-    md = md[drivers.stretch_source, :, j]
-    return (coef[j][:, :, None] * md[:, None, :]).reshape(-1, 3)
+    return np.concatenate([2.0 * alpha * mu[:, None], -alpha * angle[:, None] * axis], axis=1)
 
 
 def _fraction(quat, stretch, h):

@@ -1,0 +1,106 @@
+"""The per-frame path (targets.driver_transforms: the chain trie over distinct step factors,
+the bend stretch as vector terms) against a straightforward evaluation, driver by driver and
+point by point, of the same maps (DESIGN.md §1.2, §1.3)."""
+
+import numpy as np
+import pytest
+
+from simplex_deform.core import bands as bandlib
+from simplex_deform.core import shapes
+from simplex_deform.core import targets as tg
+from simplex_deform.core.deformer import bind
+from simplex_deform.core.rotations import polar, quat_from_matrix
+
+from helpers import joint_rotation
+
+DEFAULTS = dict(twist=True, joint_blend=2.5, band="limb", blend_map="face", bend_stretch=0.8)
+
+
+def _driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings):
+    """Driver k's (4, 4) map: its base, then each step G_j^h Tw_c(τ φ) in turn."""
+    jc = dr.joint_child
+    a = bones[dr.owner[k]].copy() if dr.owner[k] >= 0 else np.eye(4)
+    if dr.base_joint[k] >= 0:
+        j = dr.base_joint[k]
+        a = a @ tg._twist_about(sk, jc[[j]], [dr.base_twist[k] * phi[j]])[0]
+    quantised = settings.levels is not None and settings.blend_map != "bone"
+    for s, j in enumerate(dr.step_joint[k]):
+        if j < 0:
+            break
+        h, hf, tau = dr.step_h[k, s], dr.step_h_face[k, s], dr.step_twist[k, s]
+        p = sk.heads[jc[j]]
+        moved = g[j, :3, :3] @ p + g[j, :3, 3] - p
+        lin = tg._fraction(quat[[j]], stretch[[j]], np.array([hf if quantised else h]))[0]
+        if quantised:  # the joint's map raised to the face's fraction, about the joint
+            placed = p + hf * moved - lin @ p
+        else:  # about the driver's pivot q
+            q = dr.pivot[k]
+            lin_f = tg._fraction(quat[[j]], stretch[[j]], np.array([hf]))[0] \
+                if settings.blend_map == "bone" else lin
+            placed = lin_f @ (q - p) + p + hf * moved - lin @ q
+        step = tg._affine(lin, placed)
+        if tau != 0:
+            step = step @ tg._twist_about(sk, jc[[j]], [tau * phi[j]])[0]
+        a = a @ step
+    return a
+
+
+def _reference_points(d, transforms):
+    """Every simplex corner's target, summing its drivers' maps and its bend stretch terms one
+    at a time: Σ_D w_D F_D(u) + Σ_(D,j) s (d_j·(u − J_j)) M_D d_j."""
+    sk, dr, settings = d.skeleton, d.drivers, d.settings
+    bones = tg._affine(transforms[:, :, :3], transforms[:, :, 3])
+    jp, jc = dr.joint_parent, dr.joint_child
+    phi = tg.joint_twists(sk, transforms, jp, jc)
+    g = np.linalg.inv(bones[jp]) @ bones[jc] @ tg._twist_about(sk, jc, -phi)
+    rot, stretch = polar(g[:, :3, :3])
+    quat = quat_from_matrix(rot)
+    maps = np.array([_driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings)
+                     for k in range(dr.count)])
+    u = d.rest[d.triangles].reshape(-1, 3)
+    n = len(u)
+    w = dr.point_weights[:n].tocoo()
+    out = np.zeros((n, 3))
+    np.add.at(out, w.row, w.data[:, None] * (np.einsum("kij,kj->ki", maps[w.col, :3, :3],
+                                                       u[w.row]) + maps[w.col, :3, 3]))
+    if dr.stretch_terms:
+        angle, axis, mu = tg._bend_parameters(quat)
+        alpha = settings.bend_stretch
+        coef = np.concatenate([2 * alpha * mu[:, None], -alpha * angle[:, None] * axis], 1)
+        s = dr.stretch_weights[:n].tocoo()
+        e, kk = s.col // 4, s.col % 4
+        j = dr.stretch_joint[e]
+        dj = bandlib.limb_direction(sk, jp[j], jc[j])
+        along = (dj * (u[s.row] - sk.heads[jc[j]])).sum(axis=1)
+        md = np.einsum("kij,kj->ki", maps[dr.stretch_source[e], :3, :3], dj)
+        np.add.at(out, s.row, (s.data * coef[j, kk] * along)[:, None] * md)
+    return out.reshape(-1, 3, 3)
+
+
+CASES = {
+    "defaults": DEFAULTS,
+    "exact levels": {**DEFAULTS, "levels": None},
+    "bone map": {**DEFAULTS, "blend_map": "bone"},
+    "bone band": dict(twist=True, joint_blend=0.3, band="bone", blend_map="joint"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_frame_maps_equal_a_driver_by_driver_evaluation(case):
+    v, t = shapes.tube(rings=31, sides=12)
+    sk = shapes.chain_skeleton(3)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    d = bind(v, t, owner, sk, path="solve", **CASES[case])
+    assert d.drivers.plan.nodes < d.drivers.count * (1 + d.drivers.step_joint.shape[1])
+    # Bone 1 bent at its head, bone 2 bent and twisted at its own on top of that.
+    first = joint_rotation(3, 1, (1, 0, 1), 80.0, (0, 0, 2 / 3))
+    second = joint_rotation(3, 2, (0, 1, 1), 110.0, (0, 0, 4 / 3))
+    pose = (tg._affine(first[:, :, :3], first[:, :, 3])
+            @ tg._affine(second[:, :, :3], second[:, :, 3]))[:, :3]
+    ref = _reference_points(d, pose)
+    assert np.abs(d.target_points(pose) - ref).max() < 1e-12 * np.ptp(v)
+    if case == "defaults":
+        assert d.drivers.stretch_terms > 0
+        # The two per-frame paths agree with each other too (Φ from the same linear map).
+        phi = bind(v, t, owner, sk, path="phi", **CASES[case])
+        assert np.abs(phi.deform(pose) - d.deform(pose)).max() < 1e-10
