@@ -3,7 +3,9 @@
 Per frame the solution is linear in the drivers' transforms θ (targets.py): x = Φ θ. The solve
 path builds the right-hand side N θ and back-substitutes through the cached factor; the Φ path
 multiplies by the precomputed dense Φ = S_ff^-1 N. Both give the same answer to round-off; which
-is used is measured at bind.
+is used is measured at bind. θ ends with the bend stretch's terms, 4 per (driver, joint) pair,
+each a joint's frame coefficient times the pair's vector: the solve path applies N's columns for
+them as one column per pair with its coefficients summed first (StretchMap).
 """
 
 import time
@@ -428,7 +430,7 @@ class SimplexDeformer:
         self.phi_dtype = np.dtype(np.float64)
         self._stride = self.dim + 1
         self._k_total = self.drivers.count + external_drivers
-        # θ: a block per driver and external driver, then the bend stretch vectors (theta).
+        # θ: a block per driver and external driver, then the bend stretch terms (theta).
         self._theta_rows = self._stride * self._k_total + self.drivers.stretch_terms
         self._stretch_axis = None
         if self.drivers.stretch_terms:
@@ -480,9 +482,9 @@ class SimplexDeformer:
     def _point_map(self, points, weights, stretch_weights=None):
         """Sparse (P, rows of θ) map from θ to the points' positions: row p holds
         w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']), then
-        w_pe (d_j·u_p − d_j·J_j) on the bend stretch vectors of each pair e = (driver, joint j)
-        (targets._stretch_vectors). `weights` a (P, K) sparse matrix, `stretch_weights` (P, 4E)
-        (None: no stretch); built as CSR directly from their CSR rows (no COO sort)."""
+        w_pe (d_j·u_p − d_j·J_j) on the 4 bend stretch terms of each pair e = (driver, joint j)
+        (targets.driver_transforms). `weights` a (P, K) sparse matrix, `stretch_weights`
+        (P, 4E) (None: no stretch); built as CSR directly from their CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
         weights = sp.csr_matrix(weights)
         weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted

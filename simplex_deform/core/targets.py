@@ -17,10 +17,15 @@ Points outside every band use their owner's map, sampled along the bone where th
 spread (piecewise-linear in t, `levels` samples); points inside a band are exact (one driver
 per distinct mesh vertex and chain).
 
+Per frame (DESIGN.md §1.3) each distinct base and step is evaluated once and the chains are
+products over a trie of their shared prefixes (ChainPlan); the bend stretch of a (driver D,
+joint j) pair needs only the vector M_D d_j and the joint's 4 coefficients (driver_transforms).
+
 Twist spreading and joint blending act only where one connected piece of the mesh spans both
 bones of a joint (DESIGN.md §1.5). A piece owned by one bone gets that bone's plain map.
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -249,14 +254,16 @@ class _DriverTable:
         if on.any():
             self.stretch.append((points[on], drivers[on], weights[on], joints[on], bend[on]))
 
-    def _stretch_terms(self, n_points):
+    def _stretch_terms(self, n_points, driver_id):
         """The bend stretch of each (driver D, joint j) pair as 4 vector terms (DESIGN.md
         §1.2): M_D's stretch M_D (I + s d d^T) - M_D moves a point x by s (d·(x − J)) M_D d,
         s = h' (2αμ) + Σ_k h' l_k (-αΔ n_k), so each band point weighs the pair's terms
-        c_k M_D d (driver_transforms) by w [h', h' l] (d·(x − J) is the deformer's)."""
+        c_k M_D d (driver_transforms) by w [h', h' l] (d·(x − J) is the deformer's).
+        driver_id: the final index of each driver added."""
         if not self.stretch:
             return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0))
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
+        drv = driver_id[drv]
         pairs, back = unique_rows(np.stack([jnt, drv], axis=1))  # by joint (the deformer's)
         pairs = pairs[:, ::-1]
         coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
@@ -277,11 +284,6 @@ class _DriverTable:
                                                     dtype=a.dtype)], axis=1) for a in parts]
             return np.concatenate(parts)
 
-        pairs, stretch_weights = self._stretch_terms(n_points)
-        weights = sp.csr_matrix(
-            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-            shape=(n_points, self.count))
-        weights.eliminate_zeros()
         step_joint, step_h, step_tau, step_hf = column(3, -1), column(4), column(5), column(6)
         # Drop identity steps (a joint at h = 0 with no twist) and pack the rest to the front,
         # in order: a frame then evaluates only the steps a driver has.
@@ -295,10 +297,23 @@ class _DriverTable:
             dst[rows[0], slot[rows]] = src[rows]
         base, base_joint, base_twist, pivot = column(0), column(1), column(2), column(7)
         plan = chain_plan(base, base_joint, base_twist, *packed, pivot, quantised)
-        return Drivers(base, base_joint, base_twist, packed[0], packed[1], packed[2],
-                       packed[3], pivot, joints.parent, joints.child, weights,
-                       samples.radius, samples.width, pairs[:, 0].copy(), pairs[:, 1].copy(),
-                       stretch_weights, plan)
+        # Drivers whose chains end on one trie node are the same map (e.g. equal once their
+        # identity steps are dropped): keep the first of each, and merge their weights.
+        _, first, driver_id = np.unique(plan.chain_node, return_index=True, return_inverse=True)
+        order = np.argsort(first)
+        first = first[order]
+        driver_id = np.argsort(order)[driver_id.reshape(-1)]
+        weights = sp.csr_matrix(
+            (np.concatenate(self.vals),
+             (np.concatenate(self.rows), driver_id[np.concatenate(self.cols)])),
+            shape=(n_points, len(first)))
+        weights.eliminate_zeros()
+        pairs, stretch_weights = self._stretch_terms(n_points, driver_id)
+        plan = dataclasses.replace(plan, chain_node=plan.chain_node[first])
+        return Drivers(base[first], base_joint[first], base_twist[first],
+                       *(a[first] for a in packed), pivot[first], joints.parent,
+                       joints.child, weights, samples.radius, samples.width,
+                       pairs[:, 0].copy(), pairs[:, 1].copy(), stretch_weights, plan)
 
 
 def _plain_drivers(table, pts, owner, twist_joint, t, levels):
@@ -594,7 +609,7 @@ def driver_transforms(skeleton, transforms, drivers, settings):
             np.matmul(np.take(nodes, parent, axis=0), np.take(steps, step, axis=0),
                       out=nodes[start:start + len(parent)])
             start += len(parent)
-    chains = np.take(nodes, plan.chain_node, axis=0)[:, :3]
+    chains = nodes[plan.chain_node, :3]
     if not drivers.stretch_terms:
         return chains, np.zeros((0, 3)), np.zeros((len(jc), 4))
     return (chains, _stretched_axes(skeleton, drivers, chains),
