@@ -91,7 +91,9 @@ def test_frame_maps_equal_a_driver_by_driver_evaluation(case):
     sk = shapes.chain_skeleton(3)
     owner = shapes.nearest_bone_owner(v, t, sk)
     d = bind(v, t, owner, sk, path="solve", **CASES[case])
-    assert d.drivers.plan.nodes < d.drivers.count * (1 + d.drivers.step_joint.shape[1])
+    # Every driver is a distinct chain (equal ones are merged at bind).
+    assert len(np.unique(d.drivers.plan.chain_node)) == d.drivers.count
+    assert (d.drivers.stretch_terms > 0) == (CASES[case]["band"] == "limb")
     # Bone 1 bent at its head, bone 2 bent and twisted at its own on top of that.
     first = joint_rotation(3, 1, (1, 0, 1), 80.0, (0, 0, 2 / 3))
     second = joint_rotation(3, 2, (0, 1, 1), 110.0, (0, 0, 4 / 3))
@@ -99,8 +101,7 @@ def test_frame_maps_equal_a_driver_by_driver_evaluation(case):
             @ tg._affine(second[:, :, :3], second[:, :, 3]))[:, :3]
     ref = _reference_points(d, pose)
     assert np.abs(d.target_points(pose) - ref).max() < 1e-12 * np.ptp(v)
-    if case == "defaults":
-        assert d.drivers.stretch_terms > 0
-        # The two per-frame paths agree with each other too (Φ from the same linear map).
-        phi = bind(v, t, owner, sk, path="phi", **CASES[case])
-        assert np.abs(phi.deform(pose) - d.deform(pose)).max() < 1e-10
+    # The solve path (the bend stretch through StretchMap) and the Φ path (θ's linear map,
+    # as target_points) give the same positions.
+    phi = bind(v, t, owner, sk, path="phi", **CASES[case])
+    assert np.abs(phi.deform(pose) - d.deform(pose)).max() < 1e-10 * np.ptp(v)
