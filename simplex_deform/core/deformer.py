@@ -3,7 +3,9 @@
 Per frame the solution is linear in the drivers' transforms θ (targets.py): x = Φ θ. The solve
 path builds the right-hand side N θ and back-substitutes through the cached factor; the Φ path
 multiplies by the precomputed dense Φ = S_ff^-1 N. Both give the same answer to round-off; which
-is used is measured at bind.
+is used is measured at bind. θ ends with the bend stretch's terms, 4 per (driver, joint) pair,
+each a joint's frame coefficient times the pair's vector: the solve path applies N's columns for
+them as one column per pair with its coefficients summed first (StretchMap).
 """
 
 import time
@@ -18,7 +20,7 @@ from .constrained import precompute
 from .errors import EmptyMeshError, InvalidInputError, OwnershipError, SingularSystemError
 from .skeleton import as_transforms, bone_depths
 from .system import CORNERS, assemble, build_simplices
-from .targets import TargetSettings, build_drivers, driver_transforms
+from .targets import TargetSettings, build_drivers, driver_transforms, stretch_axes
 
 ENERGIES = ("anchor", "beta")
 PATHS = ("auto", "solve", "phi")
@@ -428,8 +430,15 @@ class SimplexDeformer:
         self.phi_dtype = np.dtype(np.float64)
         self._stride = self.dim + 1
         self._k_total = self.drivers.count + external_drivers
+        # θ: a block per driver and external driver, then the bend stretch terms (theta).
+        self._theta_rows = self._stride * self._k_total + self.drivers.stretch_terms
+        self._stretch_axis = None
+        if self.drivers.stretch_terms:
+            d, offset = stretch_axes(skeleton, self.drivers)
+            self._stretch_axis = np.concatenate([d[:, :self.dim], -offset[:, None]], axis=1)
         # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(targets.points, self.drivers.point_weights)
+        point_map = self._point_map(targets.points, self.drivers.point_weights,
+                                    self.drivers.stretch_weights)
         n_simplex = system.to_rhs.shape[1]
         fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
@@ -444,10 +453,18 @@ class SimplexDeformer:
              (np.nonzero(follow)[0], targets.follow_point[fixed][follow])),
             shape=(len(fixed), point_map.shape[0]),
         )
-        self._fixed_map = (selector @ point_map
-                           + self._point_map(self.rest[fixed], external)).tocsr()
-        self._rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex],
-                                     self._fixed_map).tocsr()
+        fixed_map = (selector @ point_map + self._point_map(self.rest[fixed], external)).tocsr()
+        rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex], fixed_map).tocsr()
+        # A frame applies the drivers' columns as they are and the bend stretch's through
+        # StretchMap (its terms are 4 frame coefficients times one vector per pair).
+        blocks = self._stride * self._k_total
+        n_joints = len(self.drivers.joint_child)
+        self._fixed_map = fixed_map[:, :blocks]
+        self._rhs_map = rhs_map[:, :blocks]
+        self._fixed_stretch = StretchMap(fixed_map[:, blocks:], self.drivers.stretch_joint,
+                                         n_joints)
+        self._rhs_stretch = StretchMap(rhs_map[:, blocks:], self.drivers.stretch_joint,
+                                       n_joints)
 
     @property
     def fixed(self):
@@ -462,10 +479,12 @@ class SimplexDeformer:
         """K_ff, the matrix that is factorised (benchmarks report its fill)."""
         return self.split.free_matrix
 
-    def _point_map(self, points, weights):
-        """Sparse (P, stride K) map from θ to the points' positions: row p holds
-        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']). `weights` a
-        (P, K) sparse matrix; built as CSR directly from its CSR rows (no COO sort)."""
+    def _point_map(self, points, weights, stretch_weights=None):
+        """Sparse (P, rows of θ) map from θ to the points' positions: row p holds
+        w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']), then
+        w_pe (d_j·u_p − d_j·J_j) on the 4 bend stretch terms of each pair e = (driver, joint j)
+        (targets.driver_transforms). `weights` a (P, K) sparse matrix, `stretch_weights`
+        (P, 4E) (None: no stretch); built as CSR directly from their CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
         weights = sp.csr_matrix(weights)
         weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
@@ -475,27 +494,58 @@ class SimplexDeformer:
         u[:, d] = 1.0
         vals = (weights.data[:, None] * u[row]).ravel()
         cols = (stride * weights.indices[:, None] + np.arange(stride)).ravel()
-        return sp.csr_matrix((vals, cols, stride * weights.indptr),
-                             shape=(len(points), stride * self._k_total))
+        out = sp.csr_matrix((vals, cols, stride * weights.indptr),
+                            shape=(len(points), stride * self._k_total))
+        if not self.drivers.stretch_terms:
+            return out
+        if stretch_weights is None:
+            stretch = sp.csr_matrix((len(points), self.drivers.stretch_terms))
+        else:
+            stretch = sp.csr_matrix(stretch_weights, copy=True)
+            row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr))
+            stretch.data *= (u[row] * self._stretch_axis[stretch.indices // 4]).sum(axis=1)
+        return sp.hstack([out, stretch], format="csr")
 
     # ---- per frame -------------------------------------------------------------------------
 
-    def theta(self, bone_transforms=None, external_transforms=None):
-        """Stacked driver parameters θ ((d+1) K, d) for one pose."""
+    def _frame(self, bone_transforms=None, external_transforms=None):
+        """One pose's parameters: the stacked blocks [M'^T; T'] ((d+1) rows, d) of every
+        driver and external driver, and the bend stretch's (E, d) vectors and (J, 4)
+        coefficients (targets.driver_transforms)."""
         d = self.dim
         parts = []
+        vectors, coef = np.zeros((0, 3)), np.zeros((0, 4))
         if self.drivers.count:
             if self.skeleton is not None:
                 bones = as_transforms(bone_transforms, self.skeleton.count)
             else:
                 bones = np.zeros((0, 3, 4))
-            parts.append(driver_transforms(self.skeleton, bones, self.drivers, self.settings))
+            chains, vectors, coef = driver_transforms(self.skeleton, bones, self.drivers,
+                                                      self.settings)
+            parts.append(chains)
         if self.external_drivers:
             parts.append(as_transforms(external_transforms, self.external_drivers,
                                        "pin target transforms"))
-        maps = np.concatenate(parts, axis=0)
-        block = np.concatenate([np.swapaxes(maps[:, :d, :d], 1, 2), maps[:, None, :d, 3]], axis=1)
-        return block.reshape(-1, d)
+        blocks = np.empty((self._k_total, d + 1, d))
+        start = 0
+        for maps in parts:
+            blocks[start:start + len(maps), :d] = np.swapaxes(maps[:, :d, :d], 1, 2)
+            blocks[start:start + len(maps), d] = maps[:, :d, 3]
+            start += len(maps)
+        return blocks.reshape(-1, d), vectors[:, :d], coef
+
+    def _theta(self, frame):
+        """θ of a frame: its blocks, then the 4E bend stretch terms c_jk v_e."""
+        blocks, vectors, coef = frame
+        terms = np.einsum("ek,er->ekr", coef[self.drivers.stretch_joint], vectors) \
+            if self.drivers.stretch_terms else np.zeros((0, self.dim))
+        return np.concatenate([blocks, terms.reshape(-1, self.dim)])
+
+    def theta(self, bone_transforms=None, external_transforms=None):
+        """Stacked driver parameters θ for one pose, (rows, d): each driver's and external
+        driver's block [M'^T; T'] (d+1 rows), then the 4E bend stretch terms: every frame
+        is linear in θ (x = Φ θ, DESIGN.md §1.3)."""
+        return self._theta(self._frame(bone_transforms, external_transforms))
 
     def target_points(self, bone_transforms=None, external_transforms=None):
         """Ideal positions (m, d+1, d) of every simplex point under its face's map: the targets
@@ -504,26 +554,31 @@ class SimplexDeformer:
         # The simplex points' map is rebuilt here rather than held by every binding (45 MB of
         # the 150k-vertex CesiumMan's): frames never need it.
         n_simplex = CORNERS * len(self.triangles)
+        stretch = self.drivers.stretch_weights
         point_map = self._point_map(self.rest[self.triangles].reshape(-1, 3),
-                                    self.drivers.point_weights[:n_simplex])
+                                    self.drivers.point_weights[:n_simplex],
+                                    None if stretch is None else stretch[:n_simplex])
         return (point_map @ theta).reshape(len(self.triangles), CORNERS, -1)
 
     def deform(self, bone_transforms=None, external_transforms=None, path=None):
         """Deformed vertex positions (n, 3) for one pose (bone transforms (B, 3|4, 4))."""
-        theta = self.theta(bone_transforms, external_transforms)
-        return self._positions(theta, path or self.report.path)
+        frame = self._frame(bone_transforms, external_transforms)
+        return self._positions(frame, path or self.report.path)
 
-    def _positions(self, theta, path):
+    def _positions(self, frame, path):
         if path == "phi":
             if self.phi is None:
                 raise InvalidInputError("the Φ path was not prepared for this bind")
-            xy = self.phi @ theta.astype(self.phi.dtype, copy=False)
+            xy = self.phi @ self._theta(frame).astype(self.phi.dtype, copy=False)
         else:
+            blocks, vectors, coef = frame
             xy = np.empty((len(self.rest), self.dim))
             if len(self.fixed):
-                xy[self.fixed] = self._fixed_map @ theta
+                xy[self.fixed] = self._fixed_map @ blocks + \
+                    self._fixed_stretch.apply(coef, vectors)
             if len(self.free):
-                xy[self.free] = self.split.solve_free(self._rhs_map @ theta)
+                rhs = self._rhs_map @ blocks + self._rhs_stretch.apply(coef, vectors)
+                xy[self.free] = self.split.solve_free(rhs)
         if self.dim == 3:
             return xy
         return np.concatenate([xy, self.rest[:, 2:]], axis=1)
@@ -531,16 +586,16 @@ class SimplexDeformer:
     # ---- path choice ------------------------------------------------------------------------
 
     def phi_bytes(self):
-        return self.phi_dtype.itemsize * len(self.rest) * self._stride * self._k_total
+        return self.phi_dtype.itemsize * len(self.rest) * self._theta_rows
 
     def build_phi(self):
         """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3), a block of
         columns at a time straight into Φ's dtype: the bind's peak holds Φ plus one block,
         not Φ in float64 and the dense right-hand sides besides."""
-        columns = self._stride * self._k_total
+        columns = self._theta_rows
         phi = np.empty((len(self.rest), columns), dtype=self.phi_dtype)
-        fixed_map = self._fixed_map.tocsc()
-        rhs_map = self._rhs_map.tocsc()
+        fixed_map = sp.hstack([self._fixed_map, self._fixed_stretch.linear()], format="csc")
+        rhs_map = sp.hstack([self._rhs_map, self._rhs_stretch.linear()], format="csc")
         for start in range(0, columns, PHI_BLOCK_COLUMNS):
             block = slice(start, min(columns, start + PHI_BLOCK_COLUMNS))
             if len(self.fixed):
@@ -553,10 +608,12 @@ class SimplexDeformer:
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
         is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3)."""
         report = self.report
-        theta = np.tile(np.eye(self._stride, self.dim), (self._k_total, 1))
+        theta = (np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
+                 np.zeros((len(self.drivers.stretch_joint), self.dim)),
+                 np.zeros((len(self.drivers.joint_child), 4)))
         solve_time = _best_time(lambda: self._positions(theta, "solve"))
         report.frame_seconds["solve"] = solve_time
-        est_phi_bind = solve_time * self._stride * self._k_total / self.dim
+        est_phi_bind = solve_time * self._theta_rows / self.dim
         want_phi = path == "phi" or (
             path == "auto" and self.phi_bytes() <= phi_memory and est_phi_bind <= PHI_BIND_BUDGET
         )
@@ -572,6 +629,45 @@ class SimplexDeformer:
                 self.phi = None
         else:
             report.path = path
+
+
+class StretchMap:
+    """A sparse (rows, 4E) map of the bend stretch terms θ_ek = c_jk v_e (pair e of joint j,
+    targets.driver_transforms) held as (rows, E) with 4 values per entry: a frame first sums
+    each entry's values with its joint's coefficients c_j, then multiplies by the E vectors,
+    4x fewer products than on the 4E terms (DESIGN.md §1.3). Pairs come sorted by joint."""
+
+    def __init__(self, linear, pair_joint, n_joints):
+        linear = sp.coo_matrix(linear)
+        rows, pairs = linear.shape[0], linear.shape[1] // 4
+        col, row = linear.col.astype(np.int64), linear.row.astype(np.int64)
+        key, entry = np.unique(col // 4 * rows + row, return_inverse=True)
+        self.values = np.zeros((len(key), 4))
+        np.add.at(self.values, (entry, col % 4), linear.data)
+        indptr = np.searchsorted(key // rows, np.arange(pairs + 1))
+        # CSC: joint j's entries are one run of the data (pairs sorted by joint).
+        self.matrix = sp.csc_matrix((np.zeros(len(key)), key % rows, indptr),
+                                    shape=(rows, pairs))
+        self.joint_start = self.matrix.indptr[np.searchsorted(pair_joint,
+                                                               np.arange(n_joints + 1))]
+
+    def apply(self, coef, vectors):
+        """(rows, d) the map applied to one frame's terms c (J, 4), v (E, d)."""
+        if not len(self.values):
+            return 0.0
+        data = self.matrix.data
+        for j in np.nonzero(np.diff(self.joint_start))[0]:
+            run = slice(self.joint_start[j], self.joint_start[j + 1])
+            data[run] = self.values[run] @ coef[j]
+        return self.matrix @ vectors
+
+    def linear(self):
+        """The (rows, 4E) map itself, as CSC."""
+        m = self.matrix
+        pair = np.repeat(np.arange(m.shape[1]), np.diff(m.indptr))
+        cols = (4 * pair[:, None] + np.arange(4)).ravel()
+        return sp.csc_matrix((self.values.ravel(), (np.repeat(m.indices, 4), cols)),
+                             shape=(m.shape[0], 4 * m.shape[1]))
 
 
 def _best_time(run, repeats=TIMING_REPEATS):
