@@ -75,8 +75,8 @@ def parser():
     bind.add_argument("--joint-blend", type=in_range("joint_blend"),
                       help="--band bone: the fraction of the bone, 0 to 0.5 "
                            "(default 0.5; 0 = the paper's hard boundaries)")
-    bind.add_argument("--band", choices=["bone", "limb"],
-                      help="joint bands by bone length (default) or by limb radius")
+    bind.add_argument("--band", choices=["limb", "bone"],
+                      help="joint bands by limb radius (default) or by bone length")
     bind.add_argument("--limb-blend", type=in_range("limb_blend"),
                       help="--band limb: the band's half-width in limb radii, 0 to 4 "
                            "(default 2.5; 0 = the paper's hard boundaries)")

@@ -23,16 +23,17 @@ from ..core.mesh import triangulate_polygons
 from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND
 
 DEFAULTS = "SD defaults"
-LIMB = "SD limb band"
+BONE_BAND = "SD bone band"
 _LIMB = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
              bend_stretch=DEFAULT_BEND_STRETCH, band="limb", blend_map="face")
 SD_VARIANTS = {  # name: core.deformer.bind options
-    # The extension's defaults: anchored, twist spreading, the bone band of 0.5 bone lengths,
-    # each point turning about the joint.
-    DEFAULTS: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
-                   blend_map="joint"),
-    # Joint Band: Limb Radius with its settings: 2.5 radii, 0.8 of the bend stretch.
-    LIMB: _LIMB,
+    # The extension's defaults: anchored, twist spreading, Joint Band Limb Radius: 2.5 radii,
+    # 0.8 of the bend stretch.
+    DEFAULTS: _LIMB,
+    # Joint Band Bone Length (the default before 0.4): 0.5 bone lengths, each point turning
+    # about the joint.
+    BONE_BAND: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
+                    blend_map="joint"),
     "SD limb, no bend stretch": {**_LIMB, "bend_stretch": 0.0},
     "SD limb, bend stretch 0.6": {**_LIMB, "bend_stretch": 0.6},
     "SD limb, bend stretch 1": {**_LIMB, "bend_stretch": 1.0},
@@ -52,7 +53,7 @@ ANIMATED = (("CesiumMan", None), ("Fox", None), ("RiggedFigure", None))
 ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
-PICTURE_METHODS = (LBS, CS, DEFAULTS, LIMB)
+PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
 
 
 # ---- the Blender layer: every bpy-facing call of the bench is in this section -------------
@@ -526,8 +527,8 @@ def _animated_rows(label, obj, arm, action_name, method_names, say, out_dir, cur
 
 
 def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0)):
-    """LBS | LBS + Corrective Smooth | Simplex Deform (defaults) | the limb band, of one pose,
-    Workbench."""
+    """LBS | LBS + Corrective Smooth | Simplex Deform with the bone band | Simplex Deform
+    (defaults), of one pose, Workbench."""
     import bpy
 
     from ..blender import render

@@ -113,15 +113,15 @@ class SIMPLEX_PG_settings(PropertyGroup):
         update=_rebind,
         name="Joint Band",
         items=[
-            ("BONE", "Bone Length", "Blend over a fraction of each bone's length at a joint: "
-                                    "limbs land where their bones put them; thick limbs and "
-                                    "short bones fold"),
             ("LIMB", "Limb Radius", "Blend over limb radii on the surface about each joint, "
                                     "spilling past short bones, stretched as a bent limb is "
-                                    "(Bend Stretch): fewest folds on thick limbs, but frames "
-                                    "cost several times more on dense meshes"),
+                                    "(Bend Stretch): fewest folds on thick limbs"),
+            ("BONE", "Bone Length", "Blend over a fraction of each bone's length at a joint "
+                                    "(the default before 0.4): limbs land exactly where their "
+                                    "bones put them and frames cost less, but thick limbs and "
+                                    "short bones fold"),
         ],
-        default="BONE",
+        default="LIMB",
     )
     joint_blend: FloatProperty(
         update=_rebind,

@@ -45,9 +45,9 @@ from .skeleton import bone_depths
 
 BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
-# The limb band's settings, chosen with `bench --quality` and the real-character tests (README,
-# "Defaults and why"): twist spreading on, 2.5 limb radii on each side of every joint, 0.8 of
-# the bend stretch. The extension's default band is the bone band (frame cost, README Speed).
+# The extension's defaults, chosen with `bench --quality` and the real-character tests (README,
+# "Defaults and why"): twist spreading on, the limb band 2.5 limb radii on each side of every
+# joint, 0.8 of the bend stretch.
 DEFAULT_TWIST = True
 DEFAULT_JOINT_BLEND = 2.5  # the limb band's half-width in radii
 DEFAULT_BEND_STRETCH = 0.8

@@ -113,22 +113,22 @@ def test_procedural_character_through_the_operators(empty_scene, extension):
     print(f"procedural character: rigid {worst[0]:.1e}, pieces' median {worst[1]:.4f}")
 
 
-def test_procedural_character_with_the_limb_band_follows_blender(empty_scene, extension):
-    """Joint Band: Limb Radius with its bend stretch (README, "Defaults and why"): the limb's
-    end lands on its bone, so every piece still follows Blender's result within 2%."""
+def test_procedural_character_with_the_bone_band_follows_blender(empty_scene, extension):
+    """Joint Band: Bone Length (the default before 0.4) on the same character: every piece
+    follows Blender's result within 2% too."""
     parts = characters.build()
     arm = parts["armature"]
     refs = _references(parts["skinned"], arm)
     for obj in parts["skinned"]:
-        obj.simplex_deform.band = "LIMB"
+        obj.simplex_deform.band = "BONE"
     activate(arm)
     assert bpy.ops.simplex_deform.bind_rig() == {"FINISHED"}
     skin = parts["skinned"][0]
-    assert _registry(extension).get(skin).deformer.settings.band == "limb"
+    assert _registry(extension).get(skin).deformer.settings.band == "bone"
     rigid = np.concatenate([np.arange(a, b) for _, a, b in parts["pieces"]])
     worst = _check_frames(bpy.context.scene, arm, parts["skinned"], refs, range(1, 21),
                           {skin.name: rigid}, parented=parts["bone_parented"])
-    print(f"procedural character, limb band: pieces' median {worst[1]:.4f}")
+    print(f"procedural character, bone band: pieces' median {worst[1]:.4f}")
 
 
 def test_procedural_character_through_the_command_line(empty_scene, extension, tmp_path, capsys):

@@ -48,7 +48,7 @@ def test_a_setting_change_refactorises_and_a_pose_change_only_resolves(empty_sce
     bpy.context.scene.frame_set(20)
     assert state.get(obj) is first  # the pose changed: same factorisation
     posed = evaluated_positions(obj)
-    obj.simplex_deform.joint_blend = 0.0
+    obj.simplex_deform.limb_blend = 0.0  # the default band's width: limb radii
     bpy.context.view_layer.update()
     second = state.get(obj)
     assert second is not None and second is not first

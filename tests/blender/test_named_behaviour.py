@@ -30,7 +30,7 @@ def _twist(arm, degrees):
 def test_a_180_degree_twist_keeps_the_joint_ring_only_with_twist_spreading(empty_scene, twist):
     cyl, arm = cylinder_rig()
     s = cyl.simplex_deform
-    s.twist, s.joint_blend = twist, 0.0  # no blending: the ring is twist spreading's alone
+    s.twist, s.limb_blend = twist, 0.0  # no blending: the ring is twist spreading's alone
     assert bind(cyl, arm) == {"FINISHED"}
     _twist(arm, 179.0)
     rest, x = rest_positions(cyl), evaluated_positions(cyl)

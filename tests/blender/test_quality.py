@@ -1,5 +1,5 @@
-"""The quality targets (DESIGN.md §3, issue 11) in Blender: the defaults (the bone band) and the
-limb band with the bend stretch against the Armature modifier (LBS, DQS) and LBS + Corrective
+"""The quality targets (DESIGN.md §3, issue 11) in Blender: the defaults (the limb band with the
+bend stretch) and the bone band against the Armature modifier (LBS, DQS) and LBS + Corrective
 Smooth, on RiggedSimple (subdivided, owners from its weights) and the procedural quadruped, by the
 quality bench."""
 
@@ -25,7 +25,7 @@ def rigged_simple(quality):
     groups = [(pose, [lambda k=kind, d=degrees: quality.set_pose(arm, bone, k, d, along)],
                joint if kind == "twist" else None)
               for pose, (kind, degrees) in quality.POSES.items()]
-    rows = quality.evaluate(case, groups, ["LBS", "DQS", quality.DEFAULTS, quality.LIMB])
+    rows = quality.evaluate(case, groups, ["LBS", "DQS", quality.DEFAULTS, quality.BONE_BAND])
     return {(r["method"], r["pose"]): r for r in rows}
 
 
@@ -35,20 +35,20 @@ def quadruped(quality):
     case = quality.Case(obj, arm)
     groups = [(name, [lambda p=p: quality.set_creature_pose(arm, creature, p)], None)
               for name, p in creature.poses.items()]
-    rows = quality.evaluate(case, groups, list(BLENDER) + [quality.LIMB, NO_STRETCH])
+    rows = quality.evaluate(case, groups, list(BLENDER) + [quality.DEFAULTS, NO_STRETCH])
     return {(r["method"], r["pose"]): r for r in rows}, list(creature.poses)
 
 
 @pytest.mark.parametrize("pose", ["bend 90°", "bend 135°"])
 def test_bends_keep_area_and_fold_less_than_lbs(quality, rigged_simple, pose):
     lbs = rigged_simple["LBS", pose]
-    for method in (quality.DEFAULTS, quality.LIMB):
+    for method in (quality.DEFAULTS, quality.BONE_BAND):
         ours = rigged_simple[method, pose]
         assert ours["min_area"] >= 0.5, method
         assert ours["folds"] <= lbs["folds"], method
         assert ours["distortion"] <= lbs["distortion"], method
         assert ours["volume"] > lbs["volume"], method
-    assert rigged_simple[quality.LIMB, pose]["folds"] == 0
+    assert rigged_simple[quality.DEFAULTS, pose]["folds"] == 0
 
 
 def test_a_180_degree_twist_keeps_its_cross_section(quality, rigged_simple):
@@ -58,18 +58,18 @@ def test_a_180_degree_twist_keeps_its_cross_section(quality, rigged_simple):
     assert lbs["ring"] < 0.6 and lbs["folds"] > 0  # the candy wrapper we avoid
 
 
-def test_quadruped_limb_band_folds_no_more_than_lbs_dqs_and_corrective_smooth(quality, quadruped):
+def test_quadruped_defaults_fold_no_more_than_lbs_dqs_and_corrective_smooth(quality, quadruped):
     """Every pose (short ankle bones bent 90°, knees against ankles, a branching chest and pelvis
     at 60–120°, a stride): no more fold-overs and self-intersecting pairs than any of the
     three; the stretch lands the feet nearer their bones than the band without it (off the
     bones: vertices the rig gives wholly to one bone against that bone's placement)."""
     rows, poses = quadruped
     for pose in poses:
-        ours = rows[quality.LIMB, pose]
+        ours = rows[quality.DEFAULTS, pose]
         for other in BLENDER:
             theirs = rows[other, pose]
             assert ours["folds"] <= theirs["folds"], (pose, other)
             assert ours["intersections"] <= theirs["intersections"], (pose, other)
     assert sum(rows["LBS", p]["folds"] for p in poses) > 0  # the poses are hard for LBS
     for pose in ("ankles 90°", "knees 90°, ankles -90°"):
-        assert rows[quality.LIMB, pose]["follow"] < rows[NO_STRETCH, pose]["follow"], pose
+        assert rows[quality.DEFAULTS, pose]["follow"] < rows[NO_STRETCH, pose]["follow"], pose

@@ -1,7 +1,6 @@
 """Joint bands set by the limb (DESIGN.md §1.2) on the procedural quadruped and thick tubes:
-the limb band with its settings (2.5 radii, one map per band face, 0.8 of the bend stretch)
-against linear blend skinning with the same weights. The extension's default is the bone band
-(README, "Defaults and why")."""
+the extension's defaults (the limb band, 2.5 radii, one map per band face, 0.8 of the bend
+stretch) against linear blend skinning with the same weights (README, "Defaults and why")."""
 
 import numpy as np
 import pytest
