@@ -151,7 +151,16 @@ def binding_mb(core_bindings):
     return {"binding_mb": arrays / 2**20 + factor, "phi_mb": phi / 2**20, "factor_mb": factor}
 
 
-SETTINGS = {"defaults": {}, "plain": {"twist": False, "joint_blend": 0.0, "limb_blend": 0.0}}
+SETTINGS = {"defaults": {}, "bone band": {"band": "BONE"},
+            "plain": {"twist": False, "joint_blend": 0.0, "limb_blend": 0.0}}
+
+
+def _header(first, settings, rest):
+    """A table header: `first` columns, ms (ratio) per setting, then `rest` columns, each
+    naming the settings in order."""
+    names = " / ".join(settings)
+    cells = first + [f"{s} ms (ratio)" for s in settings] + [c.format(names) for c in rest]
+    return "| " + " | ".join(cells) + " |\n|" + "---|" * len(cells)
 
 
 def _bind_repeated(bind, unbind, repeats=BIND_REPEATS):
@@ -204,11 +213,11 @@ def _mb(x):
 
 
 def main(path, levels=LEVELS, settings=tuple(SETTINGS), say=print):
-    """One line per mesh size: the defaults and the plain settings (twist spreading and joint
-    blending off), each measured side by side with its own Armature-modifier run."""
-    say("| CesiumMan | vertices | Armature modifier ms | defaults ms (ratio) | plain ms (ratio) "
-        "| bind s (defaults / plain) | peak MB in bind | binding MB (of which Φ) | path, drivers |")
-    say("|---|---|---|---|---|---|---|---|---|")
+    """One line per mesh size: the defaults, the bone band and the plain settings (twist
+    spreading and joint blending off), each measured side by side with its own
+    Armature-modifier run."""
+    say(_header(["CesiumMan", "vertices", "Armature modifier ms"], settings,
+                ["bind s ({})", "peak MB in bind", "binding MB (of which Φ)", "path, drivers"]))
     rows = []
     for name, level in levels.items():
         by = {setting: measure(path, name, level, setting) for setting in settings}
@@ -291,10 +300,8 @@ def measure_character(name, data_dir, setting="defaults"):
 
 
 def main_characters(data_dir, settings=tuple(SETTINGS), say=print):
-    say("| character | meshes bound (left alone) | vertices bound | Blender ms/frame "
-        "| defaults ms (ratio) | plain ms (ratio) | bind s (defaults / plain) "
-        "| peak MB in bind | binding MB |")
-    say("|---|---|---|---|---|---|---|---|---|")
+    say(_header(["character", "meshes bound (left alone)", "vertices bound", "Blender ms/frame"],
+                settings, ["bind s ({})", "peak MB in bind", "binding MB"]))
     rows = []
     for name in CHARACTERS:
         by = {setting: measure_character(name, data_dir, setting) for setting in settings}
