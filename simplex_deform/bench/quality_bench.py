@@ -30,7 +30,7 @@ SD_VARIANTS = {  # name: core.deformer.bind options
     # The extension's defaults: anchored, twist spreading, Joint Band Limb Radius: 2.5 radii,
     # 0.8 of the bend stretch.
     DEFAULTS: _LIMB,
-    # Joint Band Bone Length (the default before 0.4): 0.5 bone lengths, each point turning
+    # Joint Band Bone Length (the earlier default): 0.5 bone lengths, each point turning
     # about the joint.
     BONE_BAND: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
                     blend_map="joint"),

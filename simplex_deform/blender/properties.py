@@ -117,7 +117,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
                                     "spilling past short bones, stretched as a bent limb is "
                                     "(Bend Stretch): fewest folds on thick limbs"),
             ("BONE", "Bone Length", "Blend over a fraction of each bone's length at a joint "
-                                    "(the default before 0.4): limbs land exactly where their "
+                                    "(the earlier default): limbs land exactly where their "
                                     "bones put them and frames cost less, but thick limbs and "
                                     "short bones fold"),
         ],

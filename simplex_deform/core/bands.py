@@ -90,8 +90,8 @@ REACH = 1.0  # a band's half-width is at most this fraction of either side's rea
 
 
 def profile(u):
-    """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 on the boundary,
-    a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend, band 2 radii: this
+    """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 at u = 0 (the
+    joint's plane), a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend, band 2 radii: this
     keeps 0.47 of the smallest face's area; one smoothstep across the whole band, steepest on
     the boundary, keeps 0.15. With the bend stretch, a linear h folded RiggedSimple at 135°
     (17 against 0) and one smoothstep folded the quadruped's ankles.)"""
@@ -160,9 +160,9 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         if w <= 0:
             continue
         dist = dijkstra(graph, directed=False, indices=boundary, min_only=True)
-        # The half-width is at most either side's reach from the boundary: a band does not
-        # run past the end of a limb (a foot beyond a short ankle, a tail tip). It stays
-        # symmetric about the boundary, so the bend sits where the hard boundary puts it (a
+        # The half-width is at most either side's reach from the joint's plane (below): a
+        # band does not run past the end of a limb (a foot beyond a short ankle, a tail tip).
+        # It stays symmetric about that plane, so the bend sits where the bones' corner is (a
         # lopsided band moved the quadruped's feet by half a foot's length). Measured on the
         # quadruped: a cap at half the reach lets the feet land closer to their bones (0.21
         # against 0.34 from LBS's, ankles 90°) but self-intersects more than DQS (133 > 127).

@@ -114,7 +114,7 @@ def test_procedural_character_through_the_operators(empty_scene, extension):
 
 
 def test_procedural_character_with_the_bone_band_follows_blender(empty_scene, extension):
-    """Joint Band: Bone Length (the default before 0.4) on the same character: every piece
+    """Joint Band: Bone Length (the earlier default) on the same character: every piece
     follows Blender's result within 2% too."""
     parts = characters.build()
     arm = parts["armature"]
