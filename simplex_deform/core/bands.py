@@ -93,8 +93,8 @@ def profile(u):
     """h of a signed band coordinate u in (-1, 1), c's side positive: 1/2 at u = 0 (the
     joint's plane), a smoothstep to 0 or 1 on each side. (Measured on the tube, 135° bend,
     band 2 radii: this keeps 0.47 of the smallest face's area; one smoothstep across the whole
-    band, steepest in the middle, keeps 0.15. With the bend stretch, a linear h folded RiggedSimple at 135°
-    (17 against 0) and one smoothstep folded the quadruped's ankles.)"""
+    band, steepest in the middle, keeps 0.15. With the bend stretch, a linear h folded
+    RiggedSimple at 135° (17 against 0) and one smoothstep folded the quadruped's ankles.)"""
     return 0.5 + 0.5 * np.sign(u) * smoothstep(np.abs(u))
 
 
