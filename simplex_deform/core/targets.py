@@ -267,11 +267,16 @@ class _DriverTable:
             return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0)), limits
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
         # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze).
-        np.maximum.at(limits[:, 0], jnt, bend[:, 0])
-        np.maximum.at(limits[:, 1], jnt, bend[:, 0] * np.linalg.norm(bend[:, 1:], axis=1))
+        lever = bend[:, 0] * np.sqrt((bend[:, 1:] ** 2).sum(axis=1))
+        for j in np.unique(jnt):
+            on = jnt == j
+            limits[j] = bend[on, 0].max(), lever[on].max()
         drv = driver_id[drv]
-        pairs, back = unique_rows(np.stack([jnt, drv], axis=1))  # by joint (the deformer's)
-        pairs = pairs[:, ::-1]
+        # Pairs sorted by joint, then driver (the deformer's): one integer key per pair.
+        span = int(drv.max()) + 1
+        keys, back = np.unique(jnt * span + drv, return_inverse=True)
+        back = back.reshape(-1)
+        pairs = np.stack([keys % span, keys // span], axis=1)
         coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
         rows = np.repeat(pts, 4)
         cols = (4 * back[:, None] + np.arange(4)).ravel()
