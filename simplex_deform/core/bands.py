@@ -196,7 +196,7 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         np.add.at(face_h, point_face[corner], hc / 3.0)
         face_slope = np.zeros(len(owner))
         np.add.at(face_slope, point_face[corner], profile_slope(uc) / 3.0)
-        out_bend.append(bend_lever(skeleton, a, c, w, face_slope[point_face[corner]],
+        out_bend.append(bend_lever(skeleton.heads[c], d, w, face_slope[point_face[corner]],
                                    centroids[point_face[corner]]))
         out_p.append(corner)
         out_j.append(np.full(len(corner), j))
@@ -224,12 +224,12 @@ def limb_direction(skeleton, parent, child):
     return np.where(norm > 1e-6, d / np.maximum(norm, 1e-12), skeleton.axes[child])
 
 
-def bend_lever(skeleton, a, c, w, slope, centroid):
-    """(k, 4) per band point: dh/du of its face and m/w, m = d × (centroid − joint): a bend of
-    angle Δ about axis n stretches the face along d by 1 + dh/du (2μ(Δ) − Δ n·m/w) (targets,
-    bend_stretch; DESIGN.md §1.2)."""
-    d = limb_direction(skeleton, np.array([a]), np.array([c]))[0]
-    lever = np.cross(d, centroid - skeleton.heads[c]) / w
+def bend_lever(joint, d, w, slope, centroid):
+    """(k, 4) per band point: dh/du of its face and m/w, m = d × (centroid − joint), d the
+    limb's rest direction at the joint (limb_direction): a bend of angle Δ about axis n
+    stretches the face along d by 1 + dh/du (2μ(Δ) − Δ n·m/w) (targets, bend_stretch;
+    DESIGN.md §1.2)."""
+    lever = np.cross(d, centroid - joint) / w
     return np.concatenate([slope[:, None], lever], axis=1)
 
 

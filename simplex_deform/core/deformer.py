@@ -608,10 +608,10 @@ class SimplexDeformer:
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
         is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3)."""
         report = self.report
-        theta = (np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
+        frame = (np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
                  np.zeros((len(self.drivers.stretch_joint), self.dim)),
                  np.zeros((len(self.drivers.joint_child), 4)))
-        solve_time = _best_time(lambda: self._positions(theta, "solve"))
+        solve_time = _best_time(lambda: self._positions(frame, "solve"))
         report.frame_seconds["solve"] = solve_time
         est_phi_bind = solve_time * self._theta_rows / self.dim
         want_phi = path == "phi" or (
@@ -621,7 +621,7 @@ class SimplexDeformer:
             t0 = time.perf_counter()
             self.build_phi()
             report.timings.phi = time.perf_counter() - t0
-            report.frame_seconds["phi"] = _best_time(lambda: self._positions(theta, "phi"))
+            report.frame_seconds["phi"] = _best_time(lambda: self._positions(frame, "phi"))
         if path == "auto":
             faster = want_phi and report.frame_seconds["phi"] < solve_time
             report.path = "phi" if faster else "solve"

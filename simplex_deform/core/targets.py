@@ -414,6 +414,7 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
         hfs[ok, s] = s_hf[starts[ok] + s]
         bends[ok, s] = s_bend[starts[ok] + s]
     anc = bandlib.ancestor_matrix(skeleton.parents)
+    stretch = settings.bend_stretch > 0 and settings.band == "limb"
     child_depth = bone_depths(skeleton.parents)[joints.child]
     # The head joint of (piece, bone): the chain climbs through these.
     head_of = {}
@@ -459,8 +460,8 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
         js_arr = np.array([j for j, *_ in plan], np.int64)
         h = np.array([h for _, h, _, _, _ in plan]).T.reshape(n, -1)
         hf = np.array([hf for _, _, hf, _, _ in plan]).T.reshape(n, -1)
-        bend = np.stack([b for _, _, _, b, _ in plan], axis=1).reshape(n, -1, 4)
-        stretch = settings.bend_stretch > 0 and settings.band == "limb"
+        if stretch:
+            bend = np.stack([b for _, _, _, b, _ in plan], axis=1).reshape(n, -1, 4)
         tau = np.array([tau for _, _, _, _, tau in plan]).T.reshape(n, -1)
         exact = settings.levels is None or settings.blend_map == "bone"
         if exact:
@@ -470,7 +471,6 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             for s, j in enumerate(js_arr if stretch else ()):
                 table.link_stretch(pts, ids, np.ones(n), np.full(n, j), bend[:, s])
             continue
-        h = np.round(h * H_LEVELS) / H_LEVELS
         hf = np.round(hf * H_LEVELS) / H_LEVELS
         # Where the twist is spread, τ and the base's twist are t (or t - 1): sample t.
         spread = (tau != 0).any(axis=1) | (base_twist != 0)
