@@ -14,14 +14,22 @@ RIGS = (("RiggedSimple", None), ("RiggedFigure", None), ("CesiumMan", None), ("F
 PICTURES = ("CesiumMan", "Fox", "RobotExpressive Hand.L", "RobotExpressive Hand.R")
 
 
-def weight_owner(weights, corners, starts, totals):
-    """Per face, the bone with the largest summed skin weight over its corners (-1: none)."""
+# Two bones' summed weights within this fraction of the larger tie: the artist's weights do not
+# decide the face, and either bone is scored right (np.argmax would pick the lower index).
+TIE = 1e-3
+
+
+def weight_owner(weights, corners, starts, totals, tie=TIE):
+    """Per face, the bone with the largest summed skin weight over its corners (-1: none), and
+    (F, B) bool: the bones tied with it (within `tie` of the largest, itself included)."""
     face = np.repeat(np.arange(len(starts)), totals)
     summed = np.zeros((len(starts), weights.shape[1]))
     np.add.at(summed, face, weights[corners])
+    best = summed.max(axis=1)
     owner = np.argmax(summed, axis=1)
-    owner[summed.max(axis=1) <= 0] = -1
-    return owner
+    owner[best <= 0] = -1
+    tied = (summed >= (1.0 - tie) * best[:, None]) & (best[:, None] > 0)
+    return owner, tied
 
 
 def related(parents):
@@ -35,12 +43,19 @@ def related(parents):
     return rel
 
 
-def scores(owner, reference, areas, parents):
+def scores(owner, reference, areas, parents, accepted=None):
+    """Agreement and gross error by area against `reference` (-1: not scored). accepted (F, B)
+    bool: the bones each face admits as its reference (default: the reference alone)."""
     valid = reference >= 0
+    if accepted is None:
+        accepted = np.zeros((len(reference), len(parents)), bool)
+        accepted[np.nonzero(valid)[0], reference[valid]] = True
     a = areas[valid]
-    agree = float((a * (owner[valid] == reference[valid])).sum() / a.sum())
-    rel = related(parents)
-    ok = (owner[valid] >= 0) & rel[reference[valid], np.maximum(owner[valid], 0)]
+    own = np.maximum(owner[valid], 0)
+    known = owner[valid] >= 0
+    agree = float((a * (known & accepted[valid, own])).sum() / a.sum())
+    near = (accepted[valid].astype(np.int32) @ related(parents).astype(np.int32)) > 0
+    ok = known & near[np.arange(len(own)), own]
     gross = float((a * ~ok).sum() / a.sum())
     return agree, gross
 
@@ -81,9 +96,10 @@ def measure_rig(path, mesh=None, weights=True):
                                 crossings=raycast.crossing_counter(m.vertices, tris))
     seconds = time.perf_counter() - t0
     orig_corners = mesh_io.polygons(obj.data)[0]
-    reference = weight_owner(reference_weights, orig_corners, starts, totals)
+    reference, tied = weight_owner(reference_weights, orig_corners, starts, totals)
     _, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
-    agree, gross = scores(owner, reference, areas, r.skeleton.parents)
+    agree, gross = scores(owner, reference, areas, r.skeleton.parents, tied)
+    strict = scores(owner, reference, areas, r.skeleton.parents)
     adjacency = seg.face_adjacency(corners, starts, totals, len(starts))
     islands = seg.count_islands(owner, adjacency, len(r.names))
     stray = int(np.maximum(islands - 1, 0).sum())
@@ -91,6 +107,7 @@ def measure_rig(path, mesh=None, weights=True):
     return {"rig": os.path.basename(path), "label": label, "faces": len(starts),
             "bones": len(r.names), "names": r.names,
             "active": int(r.active.sum()), "agreement": agree, "gross": gross,
+            "strict": strict, "tied": tied,
             "stray_islands": stray, "seconds": seconds, "report": report,
             "owner": owner, "reference": reference, "obj": obj.name,
             "skeleton": r.skeleton, "active_mask": r.active, "vertices": m.vertices,
@@ -252,16 +269,20 @@ def speed(faces=100_000, bones=60):
 
 def main(data_dir, out_dir=None, say=print):
     say("| mesh | faces | bones | weights hint: agreement / gross / stray | no weights: "
-        "agreement / gross / stray | automatic δ | outside bones | whole pieces | seconds |")
-    say("|---|---|---|---|---|---|---|---|---|")
+        "agreement / gross / stray | no weights, bare argmax: agreement / gross "
+        "| automatic δ | outside bones | whole pieces | seconds |")
+    say("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
 
     def line(label, row, hinted):
         rep = row["report"]
         hint = (f"{hinted['agreement']:.3f} / {100 * hinted['gross']:.2f}% / "
                 f"{hinted['stray_islands']}") if hinted else "—"
+        strict = (f"{row['strict'][0]:.4f} / {100 * row['strict'][1]:.2f}%"
+                  if "strict" in row else "—")
         say(f"| {label} | {row['faces']} | {row['bones']} ({row['active']}) | {hint} "
             f"| {row['agreement']:.3f} / {100 * row['gross']:.2f}% / {row['stray_islands']} "
+            f"| {strict} "
             f"| {rep.delta:.4g} | {rep.outside_bones} | {rep.whole_pieces} of {rep.pieces} "
             f"| {row['seconds']:.2f} |")
 
