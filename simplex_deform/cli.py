@@ -101,7 +101,8 @@ def parser():
     render.add_argument("--engine", choices=["workbench", "file"], default="workbench",
                         help="Workbench (default), or the engine saved in the file")
 
-    bench = commands.add_parser("bench", help="benchmarks (speed, memory, quality)")
+    bench = commands.add_parser("bench", parents=[chatty],
+                                help="benchmarks (speed, memory, quality)")
     what = bench.add_mutually_exclusive_group(required=True)
     what.add_argument("--core", action="store_true",
                       help="the solver alone on procedural tubes and grids (no bpy)")
@@ -224,22 +225,25 @@ def run_bench(args):
         data = args.data or DEFAULT_DATA
         if not os.path.isdir(data):
             raise CommandError(f"no rig folder at {data}")
-        if args.segmentation:
-            from .bench import segmentation_bench
+        rig = os.path.join(data, "CesiumMan.glb")
+        if args.blender and not os.path.exists(rig):
+            raise CommandError(f"no CesiumMan.glb in {data}")
+        from .console import quiet
 
-            segmentation_bench.main(data, out_dir=args.out)
-        elif args.quality:
-            from .bench import quality_bench
+        with quiet(enabled=not args.verbose) as (say, _):
+            if args.segmentation:
+                from .bench import segmentation_bench
 
-            quality_bench.main(data, out_dir=args.out, json_path=args.json)
-        elif args.blender:
-            from .bench import blender_bench
+                segmentation_bench.main(data, out_dir=args.out, say=say)
+            elif args.quality:
+                from .bench import quality_bench
 
-            rig = os.path.join(data, "CesiumMan.glb")
-            if not os.path.exists(rig):
-                raise CommandError(f"no CesiumMan.glb in {data}")
-            blender_bench.main(rig)
-            blender_bench.main_characters(data)
+                quality_bench.main(data, out_dir=args.out, json_path=args.json, say=say)
+            elif args.blender:
+                from .bench import blender_bench
+
+                blender_bench.main(rig, say=say)
+                blender_bench.main_characters(data, say=say)
     return 0
 
 

@@ -25,6 +25,7 @@ class OwnershipReport:
     by_whole_piece: int = 0  # pieces with no owner at all, given to their nearest bone
     locked: int = 0
     delta: float = 0.0  # the segmentation's δ, when it ran
+    weights_only: bool = False  # Ownership: Weights, so geometry was not asked
 
     def summary(self):
         parts = [f"{self.by_weights} from weights", f"{self.by_geometry} from geometry"]
@@ -32,6 +33,9 @@ class OwnershipReport:
             parts.append(f"{self.by_neighbours} from their neighbours")
         if self.by_whole_piece:
             parts.append(f"{self.by_whole_piece} in unweighted pieces by the nearest bone")
+            if self.weights_only and not self.by_weights:
+                parts.append("no vertex is weighted to a deform bone, so each piece is rigid: "
+                             "Ownership Auto or Geometry segments it")
         if self.locked:
             parts.append(f"{self.locked} locked")
         return ", ".join(parts)
@@ -93,7 +97,7 @@ def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, r
                         "bones that should move the mesh)")
     corners, starts, totals = mesh.polygons
     n_faces = len(starts)
-    report = OwnershipReport(faces=n_faces)
+    report = OwnershipReport(faces=n_faces, weights_only=source == "WEIGHTS")
     owner = np.full(n_faces, -1, dtype=np.int64) if keep is None else keep.copy()
     report.locked = int((owner >= 0).sum())
     weights = None  # read once, for the owners and the rig's weight hint

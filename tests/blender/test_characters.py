@@ -249,3 +249,22 @@ def test_an_unweighted_loose_piece_is_owned_whole_by_its_nearest_bone(empty_scen
     skin.data.attributes["simplex_bone"].data.foreach_get("value", owner)
     table = [b.name for b in skin.simplex_deform.bones]
     assert {table[o] for o in owner[before:]} == {"forearm"}
+
+
+def test_weights_only_on_a_mesh_without_weights_says_how_to_segment(empty_scene, extension):
+    """Ownership: Weights on a mesh with no vertex groups binds each piece rigidly to its
+    nearest bone (what a rigid part needs) and the report says so and names the way out."""
+    from simplex_deform.blender import ownership
+
+    parts = characters.build()
+    skin, arm = parts["skinned"][0], parts["armature"]
+    skin.vertex_groups.clear()
+    faces = len(skin.data.polygons)
+    report = ownership.assign(skin, arm, "WEIGHTS")
+    assert report.by_weights == 0 and report.by_whole_piece == faces
+    assert "no vertex is weighted to a deform bone" in report.summary()
+    report = ownership.assign(skin, arm, "AUTO")
+    assert report.by_geometry == faces and "no vertex is weighted" not in report.summary()
+    owner = np.empty(faces, dtype=np.int32)
+    skin.data.attributes["simplex_bone"].data.foreach_get("value", owner)
+    assert len(np.unique(owner)) > 3  # segmented, not one rigid piece

@@ -140,3 +140,19 @@ def test_output_is_quiet_unless_verbose(tmp_path, extension):
     assert err == "", err
     code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend, "--verbose")
     assert code == 0 and "INFO" in out + err and "Saved" in out + err
+
+
+def test_bench_output_is_the_table_unless_verbose(tmp_path, extension):
+    """bench --segmentation prints its table, picture and speed lines only (the importer's INFO
+    lines and the renders' logs go with --verbose)."""
+    code, out, err = run("bench", "--segmentation", "--data", DATA, "--out", tmp_path)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith("| mesh |") and lines[-1].startswith("speed: "), out
+    assert all(line.startswith(("|", "picture (no weights): ", "speed: ")) for line in lines), out
+    assert err == "", err
+    from simplex_deform.bench import segmentation_bench
+
+    pictures = sorted(p.name for p in tmp_path.glob("segments_*.png"))
+    assert pictures == sorted(f"segments_{label.replace(' ', '_')}.png"
+                              for label in segmentation_bench.PICTURES)
