@@ -74,7 +74,8 @@ def _pose_maps(obj, arm, names):
 
     to_mesh = skel.space_map(armature_io.world_matrix(obj), armature_io.world_matrix(arm))
     return skel.blender_transforms(armature_io.pose_matrices(arm, names),
-                                   armature_io.rest_matrices(arm, names), to_mesh)
+                                   skel.rest_inverses(armature_io.rest_matrices(arm, names)),
+                                   to_mesh)
 
 
 def _evaluated_positions(obj):

@@ -80,17 +80,18 @@ class MeshBinding:
         self.rigid = (self.rest_matrices is not None and bone is not None and bone.min() >= 0
                       and not self.target_rests and self.keys is None
                       and self.bone_mode == "MATRIX")
+        self.rest_inverse = None if self.rest_matrices is None else \
+            skel.rest_inverses(self.rest_matrices)
         if self.rigid:
             self.vertex_bone = bone[self.weld_index]
             self.vertex_rest = self.deformer.rest[self.weld_index]
-            self.rest_inverse = skel.affine_inverse(self.rest_matrices)
 
     def bone_transforms(self, pose):
         """(B, 3, 4) bone maps in the mesh's local space (DESIGN.md §1.2), or None."""
         if self.rest_matrices is None:
             return None
         to_mesh = skel.space_map(pose.mesh_world, pose.armature_world)
-        maps = skel.blender_transforms(pose.pose_matrices, self.rest_matrices, to_mesh)
+        maps = skel.blender_transforms(pose.pose_matrices, self.rest_inverse, to_mesh)
         if self.bone_mode == "SEGMENT":
             sk = self.deformer.skeleton
             heads = skel.apply_transforms(maps, sk.heads)

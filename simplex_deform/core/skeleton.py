@@ -131,11 +131,19 @@ def apply_transform(transform, points):
     return np.asarray(points, dtype=np.float64) @ m[:, :3].T + m[:, 3]
 
 
+def _cross(a, b):
+    """Cross products over the last axis (np.cross's axis handling costs more than the
+    arithmetic on the few matrices of a frame)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _keeps_volume(linear):
     """(...,) True where a 3x3 map keeps some volume: |det| against the product of its column
     lengths (1 for a rotation, 0 for a zero scale)."""
     lengths = np.prod(np.linalg.norm(linear, axis=-2), axis=-1)
-    det = np.abs((linear[..., :, 0] * np.cross(linear[..., :, 1], linear[..., :, 2])).sum(-1))
+    det = np.abs((linear[..., :, 0] * _cross(linear[..., :, 1], linear[..., :, 2])).sum(-1))
     return (det > 1e-12 * lengths) & (lengths > 0)
 
 
@@ -145,9 +153,9 @@ def affine_inverse(matrices, what="a transform", fix="give it a non-zero scale o
     cannot be inverted (check_invertible's test)."""
     m = check_invertible(matrices, what, fix)
     a = m[..., :3, :3]
-    c0 = np.cross(a[..., 1, :], a[..., 2, :])
-    c1 = np.cross(a[..., 2, :], a[..., 0, :])
-    c2 = np.cross(a[..., 0, :], a[..., 1, :])
+    c0 = _cross(a[..., 1, :], a[..., 2, :])
+    c1 = _cross(a[..., 2, :], a[..., 0, :])
+    c2 = _cross(a[..., 0, :], a[..., 1, :])
     det = (a[..., 0, :] * c0).sum(axis=-1)
     inv = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
     out = np.zeros(m.shape)
@@ -199,12 +207,16 @@ def space_map(mesh_world, armature_world):
                            check_invertible(armature_world, "the armature object"))
 
 
-def blender_transforms(pose_matrices, rest_matrices, armature_to_mesh):
+def rest_inverses(rest_matrices):
+    """(B, 4, 4) matrix_local^-1 of every bone (once per bind: blender_transforms)."""
+    return affine_inverse(rest_matrices, "a bone's rest matrix", "give the bone a length and roll")
+
+
+def blender_transforms(pose_matrices, rest_inverse, armature_to_mesh):
     """Blender mode (DESIGN.md §1.2): D_b = pose.matrix @ matrix_local^-1 in armature space,
-    conjugated into the mesh's local space. Returns (B, 3, 4)."""
+    conjugated into the mesh's local space; rest_inverse from rest_inverses. Returns (B, 3, 4)."""
     m = np.asarray(armature_to_mesh, dtype=np.float64)
-    d = np.asarray(pose_matrices, float) @ affine_inverse(rest_matrices, "a bone's rest matrix",
-                                                          "give the bone a length and roll")
+    d = np.asarray(pose_matrices, float) @ rest_inverse
     return (m @ d @ affine_inverse(m))[:, :3, :]
 
 
