@@ -20,6 +20,7 @@ from ..core import deformer as deformer_module
 from ..core import metrics, shapes
 from ..core import skeleton as skel
 from ..core.mesh import triangulate_polygons
+from ..core.ownership import owners_from_weights
 from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND
 
 DEFAULTS = "SD defaults"
@@ -239,9 +240,8 @@ def owner_from_weights(weights, polygons, rest, skeleton):
     """Each face's owner: the bone with the largest summed weight over its corners (DESIGN.md
     §1.4); faces without weight go to the bone nearest their centroid."""
     corners, starts, totals = polygons
-    summed = np.add.reduceat(weights[corners], starts, axis=0)
-    owner = np.argmax(summed, axis=1)
-    none = summed.max(axis=1) <= 0
+    owner = owners_from_weights(weights, corners, starts, totals)
+    none = owner < 0
     if none.any():
         centre = np.add.reduceat(rest[corners], starts, axis=0) / totals[:, None]
         dist = np.stack([skel.segment_distance(centre[none], h, t)
