@@ -8,6 +8,7 @@ import numpy as np
 
 from ..core import segmentation as seg
 from ..core.mesh import triangulate_polygons
+from ..core.ownership import face_weights, owners_from_weights
 
 RIGS = (("RiggedSimple", None), ("RiggedFigure", None), ("CesiumMan", None), ("Fox", None),
         ("RobotExpressive", "Hand.L"), ("RobotExpressive", "Hand.R"))
@@ -22,12 +23,9 @@ TIE = 1e-3
 def weight_owner(weights, corners, starts, totals, tie=TIE):
     """Per face, the bone with the largest summed skin weight over its corners (-1: none), and
     (F, B) bool: the bones tied with it (within `tie` of the largest, itself included)."""
-    face = np.repeat(np.arange(len(starts)), totals)
-    summed = np.zeros((len(starts), weights.shape[1]))
-    np.add.at(summed, face, weights[corners])
+    summed = face_weights(weights, corners, starts, totals)
     best = summed.max(axis=1)
-    owner = np.argmax(summed, axis=1)
-    owner[best <= 0] = -1
+    owner = owners_from_weights(weights, corners, starts, totals)
     tied = (summed >= (1.0 - tie) * best[:, None]) & (best[:, None] > 0)
     return owner, tied
 

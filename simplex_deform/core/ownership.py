@@ -9,16 +9,23 @@ from .skeleton import segment_distance
 SOURCES = ("AUTO", "WEIGHTS", "GEOMETRY")
 
 
-def owners_from_weights(weights, corners, starts, totals):
-    """Each face's owner: the bone with the largest summed weight over its vertices, -1 where
-    its vertices carry no weight on any bone. weights (n, B); faces as Blender stores them."""
+def face_weights(weights, corners, starts, totals):
+    """(faces, B) float32: each face's weights summed over its vertices. weights (n, B); faces
+    as Blender stores them."""
     weights = np.asarray(weights, dtype=np.float32)
     corners, starts, totals = (np.asarray(x, dtype=np.int64) for x in (corners, starts, totals))
     summed = np.zeros((len(starts), weights.shape[1]), dtype=np.float32)
     for k in range(int(totals.max(initial=0))):  # the k-th corner of every face that has one
         has = np.nonzero(totals > k)[0] if k >= int(totals.min()) else slice(None)
         summed[has] += weights[corners[starts[has] + k]]
-    owner = np.argmax(summed, axis=1).astype(np.int64) if weights.shape[1] else \
+    return summed
+
+
+def owners_from_weights(weights, corners, starts, totals):
+    """Each face's owner: the bone with the largest summed weight over its vertices, -1 where
+    its vertices carry no weight on any bone. weights (n, B); faces as Blender stores them."""
+    summed = face_weights(weights, corners, starts, totals)
+    owner = np.argmax(summed, axis=1).astype(np.int64) if summed.shape[1] else \
         np.zeros(len(starts), np.int64)
     owner[summed.max(axis=1, initial=0.0) <= 0] = -1
     return owner
