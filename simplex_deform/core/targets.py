@@ -357,7 +357,11 @@ def _plain_drivers(table, pts, owner, twist_joint, t, levels):
             table.link(sel, ids[lo + 1], w)
 
 
-H_LEVELS = 64  # band fractions h are rounded to 1/64 (a 90° joint: 0.7° at most)
+# Band fractions h are rounded to 1/H_LEVELS per band kind. Limb: 1/16 (a 90° joint: 2.8° at
+# most; bench --quality moved by under 1% on every row against 1/64, and frames at 37k vertices
+# cost 0.6x). Bone: 1/64, its points turning about the joint by their own fractions (at 1/16 a
+# tube bent 120° lands 1.3% of its length from the exact maps).
+H_LEVELS = {"limb": 16, "bone": 64}
 
 
 def unique_rows(a, return_index=False):
@@ -393,7 +397,7 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
                    skeleton, p_pivot, settings):
     """Drivers for points inside bands (module docstring). Points are grouped by owner, piece
     and the set of joints whose bands hold them, so each chain's structure is worked out once
-    per group, not per point. Inside a group the fractions h are rounded to H_LEVELS and the
+    per group, not per point. Inside a group the fractions h are rounded (H_LEVELS) and the
     spread twist is sampled at `levels` values of t (piecewise-linear, as outside the bands),
     and equal drivers are shared; with levels=None, or the "bone" map (a pivot per point),
     every point is its own driver."""
@@ -471,7 +475,8 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             for s, j in enumerate(js_arr if stretch else ()):
                 table.link_stretch(pts, ids, np.ones(n), np.full(n, j), bend[:, s])
             continue
-        hf = np.round(hf * H_LEVELS) / H_LEVELS
+        levels_h = H_LEVELS[settings.band]
+        hf = np.round(hf * levels_h) / levels_h
         # Where the twist is spread, τ and the base's twist are t (or t - 1): sample t.
         spread = (tau != 0).any(axis=1) | (base_twist != 0)
         t_pt = t[pts]
