@@ -11,7 +11,8 @@ past the joint's plane along the limb, gets the joint's blend parameter h = prof
 1/2 at the joint's plane, a smoothstep to 0 or 1 on each side, flat at the band's edges. Each
 band face also carries its bend lever (`bend_lever`) for the bend stretch (targets.py). As g runs
 over the surface, a band wider than a short bone spills into the bones beyond it, and at a
-branching joint a face is reached only by the boundaries it sits near.
+branching joint a face is reached only by the boundaries it sits near. A band holds only the
+joint's own bones' faces: c's and its descendants', a's and its ancestors', and c's siblings'.
 """
 
 from dataclasses import dataclass
@@ -166,7 +167,14 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         # lopsided band moved the quadruped's feet by half a foot's length). Measured on the
         # quadruped: a cap at half the reach lets the feet land closer to their bones (0.21
         # against 0.34 from LBS's, ankles 90°) but self-intersects more than DQS (133 > 127).
-        pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces))[0]
+        # Only the joint's own bones take its band: c and its descendants, a and its
+        # ancestors, and c's siblings (they meet at this joint). A cousin's face (the next
+        # finger's palm) sits at another joint: taking this one's bend and bend stretch too,
+        # RobotExpressive's palm faces lay in up to 10 bands and turned inside out.
+        kin = anc[:, c] | anc[a, :]
+        kin[joints.child[joints.parent == a]] = True
+        kin = kin[np.maximum(p_owner, 0)] & (p_owner >= 0)
+        pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces) & kin)[0]
         c_pts = anc[p_owner[pts], c]
         # Signed surface coordinate: c's side positive, shifted so that 0 is the joint's
         # plane (owners from weights often reach past it: RiggedSimple's boundary lies 0.8

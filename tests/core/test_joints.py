@@ -144,3 +144,27 @@ def test_a_bend_too_strong_for_its_band_is_squeezed_no_further_than_the_floor(mo
         folds[value] = metrics.fold_overs(v, x, t)
     assert folds[-np.inf] > 0, folds  # the full share folds the inside of the bend
     assert folds[floor] == 0, folds
+
+
+def test_a_band_holds_only_its_joints_own_bones():
+    """Two sibling bones side by side (a palm's two halves) and a finger on one of them: the
+    finger's band takes the finger's and its own palm half's faces, not the other half's (a
+    cousin, at another joint); the palm's joint takes both halves (siblings meet there)."""
+    from simplex_deform.core import bands
+
+    v, t = shapes.tube(rings=41, sides=24)
+    sk = Skeleton(np.array([[0, 0, 0], [0.1, 0, 1.0], [-0.1, 0, 1.0], [0.1, 0, 1.5]]),
+                  np.array([[0, 0, 1.0], [0.1, 0, 1.5], [-0.1, 0, 1.5], [0.1, 0, 2.0]]),
+                  np.array([-1, 0, 0, 1]))
+    c = v[t].mean(axis=1)
+    owner = np.where(c[:, 2] < 1.0, 0, np.where(c[:, 2] >= 1.5, 3, np.where(c[:, 0] >= 0, 1, 2)))
+    piece = np.zeros(len(t), np.int64)
+    joints = bands.face_joints(sk.parents, owner, piece)
+    point_face = np.repeat(np.arange(len(t)), 3)
+    s = bands.limb_bands(v, t, owner, piece, sk, joints, DEFAULT_JOINT_BLEND, t.ravel(),
+                         point_face)
+    by_joint = {(int(a), int(b)): set(owner[point_face[s.point[s.joint == j]]].tolist())
+                for j, (a, b) in enumerate(zip(joints.parent, joints.child, strict=True))}
+    assert by_joint[(1, 3)] >= {1, 3}
+    assert 2 not in by_joint[(1, 3)]
+    assert by_joint[(0, 1)] >= {0, 1, 2}
