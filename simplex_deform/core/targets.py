@@ -9,9 +9,10 @@ joint j = (a, c) taken to a fraction h: G_j^h ∘ Tw_c(τ φ_c), where G_j = F_a
 the joint's relative map without c's own twist, raised to h about the joint (rotation slerped
 from the identity, stretch interpolated, pivot the rest joint). h is the joint's band parameter
 (bands.py): 1 on c's side beyond the band, 0 on the other, 1/2 on the boundary between the two
-owners' regions. One joint reproduces the two-bone blend; a short bone in a wide band gets the
-product of both of its joints (the band spills through it); at a branch, each child's joint acts
-only where its boundary is near.
+owners' regions. τ, the twist after the step in units of c's φ, is 1 past c's bone and, with
+the twist spread, turned in along c and along its parent (twist_shares). One joint reproduces
+the two-bone blend; a short bone in a wide band gets the product of both of its joints (the
+band spills through it); at a branch, each child's joint acts only where its boundary is near.
 
 Points outside every band use their owner's map, sampled along the bone where the twist is
 spread (piecewise-linear in t, `levels` samples); points inside a band are exact (one driver
@@ -133,7 +134,8 @@ class Drivers:
 
     @property
     def t(self):
-        """Parameter along the owner of unchained drivers (1 where the twist is not spread)."""
+        """Of unchained drivers, 1 + the base's twist: the parameter along the owner where the
+        child turns all of its head joint's twist (1 where the twist is not spread)."""
         return np.where(self.base_joint >= 0, 1.0 + self.base_twist, 1.0)
 
 
@@ -177,10 +179,11 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
                             centroids)
     in_band = np.zeros(len(points), bool)
     in_band[samples.point] = True
+    share, tail = twist_shares(skeleton, joints, owner, piece, settings, points, centroids)
     table = _DriverTable()
     out = np.nonzero(~in_band)[0]  # outside every band: the owner's map (maybe twisted)
-    _plain_drivers(table, out, p_owner[out], np.where(twist[out], p_head[out], -1), t[out],
-                   settings.levels)
+    _plain_drivers(table, out, p_owner[out], np.where(twist[out], p_head[out], -1),
+                   tail[point_face[out]], t[out], settings.levels, share)
     band = np.nonzero(in_band)[0]
     if len(band):
         # The pivot of "bone": the point's projection on its owner's bone.
@@ -191,9 +194,69 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
         pivot = np.zeros((len(points), 3))
         pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
         _chain_drivers(table, band, samples, p_owner, p_head, twist, t, piece[point_face],
-                       joints, skeleton, pivot, settings)
+                       joints, skeleton, pivot, settings, share)
     quantised = settings.levels is not None and settings.blend_map != "bone"
     return table.drivers(len(points), joints, samples, quantised)
+
+
+def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
+    """(J,) the share f_j of each joint's twist that its parent bone takes, and (faces,) each
+    face's tail joint, the joint whose share its owner takes (-1: none) (DESIGN.md §1.2,
+    twist). The twist turns in along the parent from its head (τ = f_j t), reaches f_j at the
+    joint and all of it at the child's tail (τ = f_j + (1 - f_j) t). The distortion of a
+    twist φ at rate φ/L over a bone is about φ²/C, C = L²/Σ A r² the bone's torsional
+    compliance (its faces' areas A and distances r from the bone): f_j = C_a/(C_a + C_c)
+    spends the least, one twisting moment through both bones. (Two-bone tube, 180°: 0.068
+    against 0.137 on the child alone; RiggedSimple, thicker on the parent's side: 0.0125
+    against 0.0136, the share by lengths alone 0.020.) Only where the parent is a limb
+    segment, the joint its only one in every piece it spans: a branch (a palm, a pelvis) is
+    shared by its children and takes none of their twists; none with the bone band."""
+    share, tail = np.zeros(joints.count), np.full(len(owner), -1, np.int64)
+    if not settings.twist or settings.band != "limb" or not joints.count:
+        return share, tail
+    n = len(skeleton.parents)
+    on = joints.head_joint >= 0
+    pairs = np.unique(np.stack([piece[on], joints.head_joint[on]], axis=1), axis=0)
+    a, c = joints.parent[pairs[:, 1]], joints.child[pairs[:, 1]]  # per (piece, joint)
+    _, inverse, count = np.unique(pairs[:, 0] * n + a, return_inverse=True, return_counts=True)
+    single = np.ones(joints.count, bool)
+    np.logical_and.at(single, pairs[:, 1], count[inverse.reshape(-1)] == 1)
+    # Σ A r² of each (piece, bone), r the distance of a face's centroid from its bone.
+    m = len(owner)
+    corner = points[:3 * m].reshape(m, 3, 3)
+    area = 0.5 * np.linalg.norm(np.cross(corner[:, 1] - corner[:, 0],
+                                         corner[:, 2] - corner[:, 0]), axis=1)
+    b = np.maximum(owner, 0)
+    head, axis = skeleton.heads[b], skeleton.tails[b] - skeleton.heads[b]
+    u = np.clip(((centroids - head) * axis).sum(axis=1)
+                / np.maximum((axis * axis).sum(axis=1), 1e-300), 0.0, 1.0)
+    r2 = ((centroids - head - u[:, None] * axis) ** 2).sum(axis=1)
+    keys, at = np.unique(piece * n + b, return_inverse=True)
+    stiff = np.bincount(at.reshape(-1), np.where(owner >= 0, area * r2, 0.0))
+
+    def stiffness(key):
+        i = np.minimum(np.searchsorted(keys, key), len(keys) - 1)
+        return np.where(keys[i] == key, stiff[i], 0.0)
+
+    # Compliances summed over the pieces a joint spans.
+    length = skeleton.lengths
+    c_a = np.bincount(pairs[:, 1], length[a] ** 2 / np.maximum(
+        stiffness(pairs[:, 0] * n + a), 1e-300), minlength=joints.count)
+    c_c = np.bincount(pairs[:, 1], length[c] ** 2 / np.maximum(
+        stiffness(pairs[:, 0] * n + c), 1e-300), minlength=joints.count)
+    share = np.where(single, c_a / np.maximum(c_a + c_c, 1e-300), 0.0)
+    # Each face's tail joint: the joint with a share of its owner's (piece, bone), if any
+    # (one at most: the parent's only joint there).
+    take = share[pairs[:, 1]] > 0
+    tail_key, tail_joint = pairs[take, 0] * n + a[take], pairs[take, 1]
+    order = np.argsort(tail_key)
+    tail_key, tail_joint = tail_key[order], tail_joint[order]
+    if len(tail_key):
+        face_key = piece * n + owner
+        i = np.minimum(np.searchsorted(tail_key, face_key), len(tail_key) - 1)
+        hit = (owner >= 0) & (tail_key[i] == face_key)
+        tail[hit] = tail_joint[i[hit]]
+    return share, tail
 
 
 def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t, centroids):
@@ -327,34 +390,39 @@ class _DriverTable:
                        pairs[:, 0].copy(), pairs[:, 1].copy(), stretch_weights, plan, limits)
 
 
-def _plain_drivers(table, pts, owner, twist_joint, t, levels):
+def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share):
     """The owner's own map; with a spread twist piecewise-linear in t over `levels` samples
-    (exact per point when levels is None)."""
+    (exact per point when levels is None): 1 - share of its head joint's twist turned in
+    along the bone, and share of its tail joint's (twist_shares) as a step at h = 0."""
     if len(pts) == 0:
         return
-    span = int(max(twist_joint.max(initial=-1), 0)) + 2
-    keys, inverse = np.unique((owner + 1) * span + (twist_joint + 1), return_inverse=True)
-    groups = np.stack([keys // span - 1, keys % span - 1], axis=1)
+    keys, inverse = unique_rows(np.stack([owner, twist_joint, tail_joint], axis=1))
     order = np.argsort(inverse, kind="stable")
-    bounds = np.searchsorted(inverse[order], np.arange(len(groups) + 1))
-    for g, (b, j) in enumerate(groups):
+    bounds = np.searchsorted(inverse[order], np.arange(len(keys) + 1))
+    for g, (b, j, tj) in enumerate(keys):
         sel = order[bounds[g]:bounds[g + 1]]
         tt = t[sel]
         sel = pts[sel]
-        if j < 0 or b < 0:
+        if b < 0 or (j < 0 and tj < 0):
             d = table.add(np.array([b]), [-1], [0.0])
             table.link(sel, np.full(len(sel), d[0]), np.ones(len(sel)))
-        elif levels is None:
-            ids = table.add(np.full(len(sel), b), np.full(len(sel), j), tt - 1.0)
+            continue
+        ts = tt if levels is None else np.linspace(0.0, 1.0, levels)
+        k = len(ts)
+        base_twist = (1.0 - share[j]) * (ts - 1.0) if j >= 0 else np.zeros(k)
+        steps = None
+        if tj >= 0:
+            steps = (np.full((k, 1), tj), np.zeros((k, 1)), share[tj] * ts[:, None],
+                     np.zeros((k, 1)))
+        ids = table.add(np.full(k, b), np.full(k, j), base_twist, steps)
+        if levels is None:
             table.link(sel, ids, np.ones(len(sel)))
-        else:
-            grid = np.linspace(0.0, 1.0, levels)
-            ids = table.add(np.full(levels, b), np.full(levels, j), grid - 1.0)
-            pos = np.interp(tt, grid, np.arange(levels))
-            lo = np.minimum(np.floor(pos).astype(np.int64), levels - 2)
-            w = pos - lo
-            table.link(sel, ids[lo], 1.0 - w)
-            table.link(sel, ids[lo + 1], w)
+            continue
+        pos = np.interp(tt, ts, np.arange(levels))
+        lo = np.minimum(np.floor(pos).astype(np.int64), levels - 2)
+        w = pos - lo
+        table.link(sel, ids[lo], 1.0 - w)
+        table.link(sel, ids[lo + 1], w)
 
 
 H_LEVELS = 64  # band fractions h are rounded to 1/64 (a 90° joint: 0.7° at most)
@@ -390,7 +458,7 @@ def _groups(inverse, count):
 
 
 def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joints,
-                   skeleton, p_pivot, settings):
+                   skeleton, p_pivot, settings, share):
     """Drivers for points inside bands (module docstring). Points are grouped by owner, piece
     and the set of joints whose bands hold them, so each chain's structure is worked out once
     per group, not per point. Inside a group the fractions h are rounded to H_LEVELS and the
@@ -447,16 +515,22 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             path.reverse()
         others = sorted((j for j in js if j not in path), key=lambda j: child_depth[j])
         whole = (np.ones(n), np.ones(n), np.zeros((n, 4)))
+        # The twist τ after each step, in units of its joint's φ (twist_shares): 1 past the
+        # child's bone; on the owner's head joint its share plus the rest turned in along the
+        # bone; on the owner's tail joint its share turned in along the bone.
+        tail = [j for j in others if joints.parent[j] == o and share[j] > 0]
         plan = [(j, *col.get(j, whole),
-                 (t[pts] if joints.child[j] == o else np.ones(n)) if tw else np.zeros(n))
+                 (share[j] + (1.0 - share[j]) * t[pts] if joints.child[j] == o
+                  else np.ones(n)) if tw else np.zeros(n))
                 for j in path]
-        plan += [(j, *col[j], np.zeros(n)) for j in others]
+        plan += [(j, *col[j], share[j] * t[pts] if j in tail else np.zeros(n)) for j in others]
         if path:
             base, base_joint, base_twist = int(joints.parent[path[0]]), -1, np.zeros(n)
         else:
             base = o
             base_joint = head_of.get((pc, o), -1) if tw else -1
-            base_twist = t[pts] - 1.0 if base_joint >= 0 else np.zeros(n)
+            base_twist = (1.0 - share[base_joint]) * (t[pts] - 1.0) if base_joint >= 0 \
+                else np.zeros(n)
         js_arr = np.array([j for j, *_ in plan], np.int64)
         h = np.array([h for _, h, _, _, _ in plan]).T.reshape(n, -1)
         hf = np.array([hf for _, _, hf, _, _ in plan]).T.reshape(n, -1)
@@ -472,10 +546,13 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
                 table.link_stretch(pts, ids, np.ones(n), np.full(n, j), bend[:, s])
             continue
         hf = np.round(hf * H_LEVELS) / H_LEVELS
-        # Where the twist is spread, τ and the base's twist are t (or t - 1): sample t.
-        spread = (tau != 0).any(axis=1) | (base_twist != 0)
+        # Where the twist is spread, τ and the base's twist are linear in t: sample t.
+        owner_step = np.array([joints.child[j] == o and tw for j in js_arr], bool)
+        tail_step = np.isin(js_arr, tail)
+        along = owner_step | tail_step
+        spread = (tau[:, along] != 0).any(axis=1) | (base_twist != 0)
         t_pt = t[pts]
-        if tw and spread.any():
+        if (tw or tail) and spread.any():
             grid = np.linspace(0.0, 1.0, settings.levels)
             pos = np.interp(t_pt, grid, np.arange(settings.levels))
             lo = np.minimum(np.floor(pos).astype(np.int64), settings.levels - 2)
@@ -484,10 +561,12 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
             weight = [1.0 - frac, frac]
         else:
             sample, weight = [t_pt], [np.ones(n)]
-        owner_step = np.array([joints.child[j] == o and tw for j, *_ in plan], bool)
+        js_share = share[js_arr][None, :]
+        keep_b = 1.0 - share[base_joint] if base_joint >= 0 else 0.0
         for ts, ws in zip(sample, weight, strict=True):
-            tau_s = np.where(owner_step[None, :], ts[:, None], tau)
-            bt = ts - 1.0 if base_joint >= 0 else np.zeros(n)
+            tau_s = np.where(owner_step[None, :], js_share + (1.0 - js_share) * ts[:, None],
+                             np.where(tail_step[None, :], js_share * ts[:, None], tau))
+            bt = keep_b * (ts - 1.0) if base_joint >= 0 else np.zeros(n)
             # Quantised steps turn by the face's fraction hf alone (chain_plan): drivers
             # that differ only in the points' own h are one.
             rows = np.concatenate([hf, tau_s, bt[:, None]], axis=1)

@@ -101,10 +101,13 @@ def test_a_rigid_piece_spanning_nothing_is_not_twisted():
     shell = x[len(skin_v):]
     rigid = shell_v @ pose[1, :, :3].T + pose[1, :, 3]
     assert np.abs(shell - rigid).max() < 1e-9
-    # The skin spanning the joint is twisted progressively (it keeps its cross-section).
-    ring = x[30 * 24:31 * 24]  # the ring half-way along the child bone (z = 1.5)
-    angle = np.degrees(np.arctan2(ring[0, 1] - ring[:, 1].mean(), ring[0, 0] - ring[:, 0].mean()))
-    assert 60.0 < angle < 90.0  # 150° spread over the bone: 75° half-way
+    # The skin spanning the joint is twisted progressively (it keeps its cross-section), over
+    # both bones: the shell is not part of the skin's share (targets.twist_shares), the two
+    # halves of the skin are alike, so the twist turns at one rate from z = 0 to z = 2.
+    for ring, z in ((10, 0.5), (30, 1.5)):
+        r = x[ring * 24:(ring + 1) * 24]
+        angle = np.degrees(np.arctan2(r[0, 1] - r[:, 1].mean(), r[0, 0] - r[:, 0].mean()))
+        assert angle == pytest.approx(150.0 * z / 2.0, abs=10.0)
 
 
 @pytest.mark.parametrize("degrees", [60.0, 90.0])
@@ -146,18 +149,102 @@ def test_a_bend_too_strong_for_its_band_is_squeezed_no_further_than_the_floor(mo
     assert folds[floor] == 0, folds
 
 
-def test_a_band_holds_only_its_joints_own_bones():
-    """Two sibling bones side by side (a palm's two halves) and a finger on one of them: the
-    finger's band takes the finger's and its own palm half's faces, not the other half's (a
-    cousin, at another joint); the palm's joint takes both halves (siblings meet there)."""
-    from simplex_deform.core import bands
+def _twisted(v, t, sk, pose, monkeypatch, rule=None):
+    """Deformed positions with the defaults, the parent's share of the twist replaced by
+    rule(share) (None: as built)."""
+    from simplex_deform.core import targets
 
+    built = targets.twist_shares
+
+    def replaced(*args):
+        share, tail = built(*args)
+        return rule(share), np.where(rule(share) > 0, tail, -1)
+
+    monkeypatch.setattr(targets, "twist_shares", built if rule is None else replaced)
+    return bind(v, t, shapes.nearest_bone_owner(v, t, sk), sk, **DEFAULTS).deform(pose)
+
+
+def test_a_twist_spread_over_both_bones_shears_half_as_much(monkeypatch):
+    """Turned at one rate over parent and child (targets.twist_shares), a 180° twist of a
+    tube shears about half as much as over the child alone: the distortion of a twist φ
+    over a length L goes as φ²/L."""
+    v, t = shapes.tube(rings=41, sides=24)
+    sk = shapes.chain_skeleton(2)
+    pose = joint_rotation(2, 1, (0, 0, 1), 180.0, (0, 0, 1))
+    x = _twisted(v, t, sk, pose, monkeypatch)
+    child = _twisted(v, t, sk, pose, monkeypatch, rule=np.zeros_like)
+    ours, alone = metrics.distortion(v, x, t), metrics.distortion(v, child, t)
+    assert ours == pytest.approx(0.5 * alone, rel=0.1), (ours, alone)
+    assert metrics.volume_ratio(v, x, t) == pytest.approx(1.0, abs=0.01)
+    assert metrics.area_ratios(v, x, t).min() > 0.95
+    assert metrics.fold_overs(v, x, t) == 0
+
+
+def test_a_thick_parent_takes_a_smaller_share_of_the_twist(monkeypatch):
+    """A limb thicker on the parent's side (radius 0.44 at its head, 0.19 at the child's
+    tail) is stiffer there: the share by torsional compliance (L²/Σ A r²) puts most of the
+    twist on the child, and shears less than an even split or the child alone."""
+    from simplex_deform.core import targets
+
+    v, t = shapes.tube(rings=41, sides=24)
+    v[:, :2] *= (1.75 - 0.5 * v[:, 2])[:, None]
+    sk = shapes.chain_skeleton(2)
+    pose = joint_rotation(2, 1, (0, 0, 1), 180.0, (0, 0, 1))
+    shares = []
+    built = targets.twist_shares
+
+    def spy(*args):
+        shares.append(built(*args)[0])
+        return built(*args)
+
+    monkeypatch.setattr(targets, "twist_shares", spy)
+    bind(v, t, shapes.nearest_bone_owner(v, t, sk), sk, **DEFAULTS)
+    monkeypatch.undo()
+    assert 0.1 < shares[0][0] < 0.35
+    ours = metrics.distortion(v, _twisted(v, t, sk, pose, monkeypatch), t)
+    even = _twisted(v, t, sk, pose, monkeypatch, rule=lambda s: np.where(s > 0, 0.5, 0.0))
+    child = _twisted(v, t, sk, pose, monkeypatch, rule=np.zeros_like)
+    assert ours < 0.85 * metrics.distortion(v, even, t)
+    assert ours < 0.85 * metrics.distortion(v, child, t)
+
+
+def _palm():
+    """A tube over a root bone, two sibling bones side by side (a palm's two halves) and a
+    finger on one of them; owners by position."""
     v, t = shapes.tube(rings=41, sides=24)
     sk = Skeleton(np.array([[0, 0, 0], [0.1, 0, 1.0], [-0.1, 0, 1.0], [0.1, 0, 1.5]]),
                   np.array([[0, 0, 1.0], [0.1, 0, 1.5], [-0.1, 0, 1.5], [0.1, 0, 2.0]]),
                   np.array([-1, 0, 0, 1]))
     c = v[t].mean(axis=1)
     owner = np.where(c[:, 2] < 1.0, 0, np.where(c[:, 2] >= 1.5, 3, np.where(c[:, 0] >= 0, 1, 2)))
+    return v, t, sk, owner
+
+
+def test_a_branch_takes_none_of_its_childrens_twists():
+    """The root has two children (a branch, like a palm or a pelvis): it keeps none of their
+    twists; the palm half with one finger (a limb segment) takes a share of the finger's."""
+    from simplex_deform.core import bands, targets
+
+    v, t, sk, owner = _palm()
+    piece = np.zeros(len(t), np.int64)
+    joints = bands.face_joints(sk.parents, owner, piece)
+    settings = targets.TargetSettings(twist=True, joint_blend=DEFAULT_JOINT_BLEND)
+    share, tail = targets.twist_shares(sk, joints, owner, piece, settings,
+                                       v[t].reshape(-1, 3), v[t].mean(axis=1))
+    by_child = dict(zip(joints.child.tolist(), share.tolist(), strict=True))
+    assert by_child[1] == by_child[2] == 0.0
+    assert 0.0 < by_child[3] < 1.0
+    finger = int(np.nonzero(joints.child == 3)[0][0])
+    assert np.all(tail[owner == 1] == finger) and np.all(tail[owner != 1] == -1)
+
+
+def test_a_band_holds_only_its_joints_own_bones():
+    """The finger's band takes the finger's and its own palm half's faces, not the other
+    half's (a cousin, at another joint); the palm's joint takes both halves (siblings meet
+    there)."""
+    from simplex_deform.core import bands
+
+    v, t, sk, owner = _palm()
     piece = np.zeros(len(t), np.int64)
     joints = bands.face_joints(sk.parents, owner, piece)
     point_face = np.repeat(np.arange(len(t)), 3)
