@@ -200,17 +200,15 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
 
 
 def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
-    """(J,) the share f_j of each joint's twist that its parent bone takes, and (faces,) each
-    face's tail joint, the joint whose share its owner takes (-1: none) (DESIGN.md §1.2,
-    twist). The twist turns in along the parent from its head (τ = f_j t), reaches f_j at the
-    joint and all of it at the child's tail (τ = f_j + (1 - f_j) t). The distortion of a
-    twist φ at rate φ/L over a bone is about φ²/C, C = L²/Σ A r² the bone's torsional
-    compliance (its faces' areas A and distances r from the bone): f_j = C_a/(C_a + C_c)
-    spends the least, one twisting moment through both bones. (Two-bone tube, 180°: 0.068
-    against 0.137 on the child alone; RiggedSimple, thicker on the parent's side: 0.0125
-    against 0.0136, the share by lengths alone 0.020.) Only where the parent is a limb
-    segment, the joint its only one in every piece it spans: a branch (a palm, a pelvis) is
-    shared by its children and takes none of their twists; none with the bone band."""
+    """(J,) the share f_j of each joint's twist its parent takes, and (faces,) each face's
+    tail joint, whose share its owner takes (-1: none) (DESIGN.md §1.2, twist). The twist
+    turns in along the parent (τ = f_j t), then along the child (τ = f_j + (1 - f_j) t). Its
+    distortion on a bone is about (τ'φ)² Σ A r² / L² (faces' areas A, distances r from the
+    bone): f_j = C_a/(C_a + C_c), C = L²/Σ A r² the torsional compliance, spends the least.
+    Measured, 180°: tube 0.068 against 0.137 on the child alone; RiggedSimple (thicker on the
+    parent's side) 0.0125 against 0.0136, by lengths alone 0.020. Only where the parent is a
+    limb segment (the joint its only one in every piece it spans): a branch (a palm, a
+    pelvis) takes none of its children's twists. None with the bone band."""
     share, tail = np.zeros(joints.count), np.full(len(owner), -1, np.int64)
     if not settings.twist or settings.band != "limb" or not joints.count:
         return share, tail
