@@ -90,12 +90,25 @@ def test_blending_and_twist_keep_volume_through_a_179_degree_twist(two_bone_tube
 
 
 @pytest.mark.parametrize("band", list(BANDS))
-def test_quantised_levels_approach_the_exact_maps(two_bone_tube, band):
+def test_quantised_levels_approach_the_exact_maps(two_bone_tube, band, monkeypatch):
+    """The twist's samples (levels) and the band fractions' rounding (targets.H_LEVELS) both
+    approach the exact per-point maps; at the defaults within 1% of the tube's length."""
+    from simplex_deform.core import targets
+
     v, t, sk, owner = two_bone_tube
     pose = joint_rotation(2, 1, (1, 0, 1), 120.0, (0, 0, 1))
     settings = dict(twist=True, **BANDS[band])
     exact = bind(v, t, owner, sk, levels=None, path="solve", **settings).deform(pose)
-    errors = [np.abs(bind(v, t, owner, sk, levels=k, **settings).deform(pose) - exact).max()
-              for k in (4, 16, 64)]
+
+    def error(levels):
+        return np.abs(bind(v, t, owner, sk, levels=levels, **settings).deform(pose) - exact).max()
+
+    assert error(16) < 0.01 * 2.0  # 1% of the tube's length at the defaults
+    monkeypatch.setitem(targets.H_LEVELS, band, 1024)  # h's rounding out of the way
+    errors = [error(k) for k in (4, 16, 64)]
     assert errors[0] > errors[1] > errors[2]
-    assert errors[1] < 0.01 * 2.0  # 1% of the tube's length at the default
+    rounded = []
+    for h_levels in (4, 16, 64):
+        monkeypatch.setitem(targets.H_LEVELS, band, h_levels)
+        rounded.append(error(64))
+    assert rounded[0] > rounded[1] > rounded[2]
