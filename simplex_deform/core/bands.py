@@ -78,11 +78,12 @@ def face_joints(parents, owner, piece):
 
 def surface_graph(vertices, triangles):
     """Symmetric sparse edge-length graph of the mesh (each edge once)."""
-    e = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    e = np.unique(e, axis=0)
+    n = len(vertices)
+    e = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
+    key = np.unique(e[:, 0] * n + e[:, 1])  # one integer per edge: 25x faster than rows
+    e = np.stack([key // n, key % n], axis=1)
     w = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
     w = np.maximum(w, 1e-12)  # a zero-length edge would vanish from the sparse graph
-    n = len(vertices)
     g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
     return g + g.T
 
