@@ -109,6 +109,7 @@ def stage(wheels, platforms, staging):
 
 def build(out_dir, platforms=tuple(PLATFORMS), wheel_dir=None, say=print):
     """Fetch wheels, stage, build one zip per platform and validate each. Returns the zips."""
+    platforms = [p.replace("_", "-") for p in platforms]  # also the zips' spelling, linux_x64
     unknown = [p for p in platforms if p not in PLATFORMS]
     if unknown:
         raise PackageError(f"unknown platform {unknown[0]!r}; choose from {list(PLATFORMS)}")

@@ -384,6 +384,8 @@ def bind_meshes(meshes, armature, settings, say=print, progress=None):
         try:
             summaries.append(bind(obj, progress))
         except SimplexDeformError as error:
-            raise BindError(f"'{obj.name}': {error}") from None
+            text = str(error)  # named once: most messages already start with the mesh
+            raise BindError(text if text.startswith(f"'{obj.name}'") else
+                            f"'{obj.name}': {text}") from None
         say(summaries[-1].line())
     return summaries

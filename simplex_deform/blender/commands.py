@@ -76,7 +76,7 @@ def find_meshes(armature, names=None):
     if missing:
         raise CommandError(f"no mesh named '{missing[0]}' (found: "
                            f"{', '.join(sorted(meshes)) or 'none'})")
-    return [meshes[n] for n in names], [(o, w) for o, w in left if o.name not in names]
+    return [meshes[n] for n in names], []  # named: the others were not asked for
 
 
 def bind_meshes(meshes, armature, settings, say=print, left_out=()):
@@ -143,9 +143,20 @@ def bake_file(frames=None, pc2=None, say=print):
     if pc2 and len(meshes) > 1:
         raise CommandError("--pc2 names one file, but several meshes are bound")
     for obj in meshes:
-        path, count = bake.bake_object(
-            scene, obj, pc2, lambda f, text, n=obj.name: say(f"bake {n}: {int(100 * f)}% {text}"))
+        path, count = bake.bake_object(scene, obj, pc2, _every_tenth(obj.name, say))
         say(f"baked '{obj.name}': {count} frames to {path}")
+
+
+def _every_tenth(name, say):
+    """A progress callback that says a line about every tenth of the work (as render does)."""
+    said = [-1]
+
+    def progress(fraction, text):
+        tenth = int(10 * fraction + 1e-9)
+        if tenth > said[0]:
+            said[0] = tenth
+            say(f"bake {name}: {int(100 * fraction)}% {text}")
+    return progress
 
 
 def render_file(frames, out_dir, engine="WORKBENCH", say=print, warn=warn_to_stderr):

@@ -62,6 +62,8 @@ def test_bake_writes_a_point_cache_and_saves(tmp_path, extension):
     code, out, err = run("bake", blend, "--frames", "1:20")
     assert code == 0, err
     assert "20 frames" in out
+    progress = [line for line in out.splitlines() if line.startswith("bake ")]
+    assert 2 <= len(progress) <= 11, out  # about every tenth of the frames, not every frame
     caches = list(tmp_path.glob("*.pc2"))
     assert len(caches) == 1 and caches[0].stat().st_size == 32 + 20 * 160 * 12
 
@@ -156,3 +158,18 @@ def test_bench_output_is_the_table_unless_verbose(tmp_path, extension):
     pictures = sorted(p.name for p in tmp_path.glob("segments_*.png"))
     assert pictures == sorted(f"segments_{label.replace(' ', '_')}.png"
                               for label in segmentation_bench.PICTURES)
+
+
+def test_named_meshes_bind_alone_and_a_refused_one_is_named_once(tmp_path, extension):
+    """--mesh binds the named meshes and reports only them; a named mesh that already moves
+    with the rig (bone-parented) is refused with one line naming it once."""
+    blend = tmp_path / "robot.blend"
+    code, out, err = run("bind", DATA / "RobotExpressive.glb", "--mesh", "Hand.L", "--out", blend)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("bound 'Hand.L': "), out
+    assert lines[1] == f"saved {blend}"
+    code, out, err = run("bind", DATA / "RobotExpressive.glb", "--mesh", "Head", "--out", blend)
+    assert code == 1 and out == ""
+    (line,) = err.strip().splitlines()
+    assert "'Head' is parented to bone 'Head'" in line and "'Head': 'Head'" not in line, line
