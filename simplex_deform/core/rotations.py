@@ -20,19 +20,18 @@ def quat_from_matrix(r):
     r = np.asarray(r, dtype=np.float64)
     m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
     trace = m00 + m11 + m22
-    cands = np.stack(
-        [
-            np.stack([1 + trace, r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
-                      r[..., 1, 0] - r[..., 0, 1]], axis=-1),
-            np.stack([r[..., 2, 1] - r[..., 1, 2], 1 + m00 - m11 - m22,
-                      r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0]], axis=-1),
-            np.stack([r[..., 0, 2] - r[..., 2, 0], r[..., 0, 1] + r[..., 1, 0],
-                      1 - m00 + m11 - m22, r[..., 1, 2] + r[..., 2, 1]], axis=-1),
-            np.stack([r[..., 1, 0] - r[..., 0, 1], r[..., 0, 2] + r[..., 2, 0],
-                      r[..., 1, 2] + r[..., 2, 1], 1 - m00 - m11 + m22], axis=-1),
-        ],
-        axis=-2,
-    )
+    d21, d02, d10 = r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], \
+        r[..., 1, 0] - r[..., 0, 1]
+    s01, s02, s12 = r[..., 0, 1] + r[..., 1, 0], r[..., 0, 2] + r[..., 2, 0], \
+        r[..., 1, 2] + r[..., 2, 1]
+    # The four candidates (rows), each (w, x, y, z) up to scale; filled in place (np.stack's
+    # overhead dominated the few joints of a frame).
+    cands = np.empty(trace.shape + (4, 4))
+    for row, values in enumerate((
+            (1 + trace, d21, d02, d10), (d21, 1 + m00 - m11 - m22, s01, s02),
+            (d02, s01, 1 - m00 + m11 - m22, s12), (d10, s02, s12, 1 - m00 - m11 + m22))):
+        for col, v in enumerate(values):
+            cands[..., row, col] = v
     pick = np.argmax(np.stack([trace, m00, m11, m22], axis=-1), axis=-1)
     q = np.take_along_axis(cands, pick[..., None, None], axis=-2)[..., 0, :]
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
@@ -42,14 +41,17 @@ def quat_from_matrix(r):
 def matrix_from_quat(q):
     q = np.asarray(q, dtype=np.float64)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
 
 
 def slerp(q0, q1, t):
@@ -71,16 +73,24 @@ def slerp(q0, q1, t):
 
 
 def axis_angle_matrix(axis, angle):
-    """Rotations about unit `axis` (..., 3) by `angle` (...) radians (Rodrigues)."""
+    """Rotations about unit `axis` (..., 3) by `angle` (...) radians (Rodrigues:
+    c I + s [k]x + (1 - c) k k^T, filled in place)."""
     axis = np.asarray(axis, dtype=np.float64)
     angle = np.asarray(angle, dtype=np.float64)
     x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    zero = np.zeros_like(x)
-    k = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
-                  np.stack([-y, x, zero], -1)], axis=-2)
-    s = np.sin(angle)[..., None, None]
-    c = np.cos(angle)[..., None, None]
-    return np.eye(3) + s * k + (1 - c) * (k @ k)
+    s, c = np.sin(angle), np.cos(angle)
+    t = 1 - c
+    out = np.empty(np.broadcast_shapes(x.shape, s.shape) + (3, 3))
+    out[..., 0, 0] = c + t * x * x
+    out[..., 0, 1] = t * x * y - s * z
+    out[..., 0, 2] = t * x * z + s * y
+    out[..., 1, 0] = t * x * y + s * z
+    out[..., 1, 1] = c + t * y * y
+    out[..., 1, 2] = t * y * z - s * x
+    out[..., 2, 0] = t * x * z - s * y
+    out[..., 2, 1] = t * y * z + s * x
+    out[..., 2, 2] = c + t * z * z
+    return out
 
 
 def twist_angle(q, axis):

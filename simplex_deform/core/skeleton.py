@@ -42,6 +42,11 @@ class Skeleton:
         object.__setattr__(self, "heads", heads)
         object.__setattr__(self, "tails", tails)
         object.__setattr__(self, "parents", parents)
+        # Read every frame, many times: computed once, read-only.
+        axes = (tails - heads) / lengths[:, None]
+        for name, value in (("_lengths", lengths), ("_axes", axes)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
 
     @property
     def count(self):
@@ -49,12 +54,12 @@ class Skeleton:
 
     @property
     def lengths(self):
-        return np.linalg.norm(self.tails - self.heads, axis=1)
+        return self._lengths
 
     @property
     def axes(self):
         """Unit rest directions head -> tail."""
-        return (self.tails - self.heads) / self.lengths[:, None]
+        return self._axes
 
     def scaled(self, factor):
         return Skeleton(self.heads * factor, self.tails * factor, self.parents)
