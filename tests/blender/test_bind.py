@@ -85,7 +85,10 @@ def test_several_meshes_follow_one_armature(empty_scene):
     bpy.context.scene.frame_set(20)
     a, b = evaluated_positions(obj), evaluated_positions(twin)
     assert np.abs(a - rest_positions(obj)).max() > 0.5
-    assert np.allclose(a, b)
+    # Equal to float32 output: each bind times its own per-frame path (Φ in float32 or the
+    # float64 solve) and keeps the faster, so the twins may take different ones.
+    size = np.linalg.norm(np.ptp(rest_positions(obj), axis=0))
+    assert np.abs(a - b).max() < 1e-6 * size
 
 
 def test_posing_a_bone_updates_the_mesh_live(empty_scene):
