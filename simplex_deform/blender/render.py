@@ -33,9 +33,22 @@ def frame_camera(scene, objects, direction=(0.0, -1.0, 0.15), margin=1.15, lens=
     return cam
 
 
-def visible_meshes(scene):
-    """The mesh objects a render of `scene` shows (bound or not)."""
-    return [o for o in scene.objects if o.type == "MESH" and not o.hide_render]
+def visible_meshes(scene, view_layer=None):
+    """The mesh objects a render of `scene` shows (bound or not): not hidden from renders
+    themselves, and in a collection that renders (not excluded from the view layer, no
+    collection on its way from the scene's hidden from renders; the glTF importer's bone
+    display shapes sit in such a hidden collection)."""
+    layer = view_layer or bpy.context.view_layer
+    renders = {scene.collection.name_full}
+    todo = [(child, True) for child in layer.layer_collection.children]
+    while todo:
+        lc, parent = todo.pop()
+        on = parent and not lc.exclude and not lc.collection.hide_render
+        if on:
+            renders.add(lc.collection.name_full)
+        todo += [(child, on) for child in lc.children]
+    return [o for o in scene.objects if o.type == "MESH" and not o.hide_render
+            and any(c.name_full in renders for c in o.users_collection)]
 
 
 def _half_tangents(scene, camera_data):

@@ -50,6 +50,20 @@ def test_the_automatic_camera_frames_the_whole_character_over_the_shot(empty_sce
     assert overshoot(scene, camera, meshes, [start]) > -0.1
 
 
+def test_meshes_in_a_collection_hidden_from_renders_are_not_framed(empty_scene, extension):
+    """The glTF importer puts its bone display shapes (CesiumMan's Icosphere, 2 units across
+    against the man's 1.5) in a collection hidden from renders: the camera frames what
+    renders, not them."""
+    commands, render = _modules(extension)
+    commands.load(str(DATA / "CesiumMan.glb"))
+    scene = bpy.context.scene
+    shape = bpy.data.objects["Icosphere"]
+    assert not shape.hide_render and all(c.hide_render for c in shape.users_collection)
+    assert [o.name for o in render.visible_meshes(scene)] == ["Cesium_Man"]
+    shape.users_collection[0].hide_render = False
+    assert {o.name for o in render.visible_meshes(scene)} == {"Cesium_Man", "Icosphere"}
+
+
 def test_render_defaults_to_the_action_and_warns_outside_a_bake(empty_scene, extension, tmp_path):
     commands, _ = _modules(extension)
     obj, arm = commands.import_skinned(str(DATA / "RiggedSimple.glb"))
