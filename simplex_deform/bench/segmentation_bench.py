@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core import segmentation as seg
 from ..core.mesh import triangulate_polygons
-from ..core.ownership import face_weights, owners_from_weights
+from ..core.ownership import face_weights, owners_from_face_weights
 
 RIGS = (("RiggedSimple", None), ("RiggedFigure", None), ("CesiumMan", None), ("Fox", None),
         ("RobotExpressive", "Hand.L"), ("RobotExpressive", "Hand.R"))
@@ -25,7 +25,7 @@ def weight_owner(weights, corners, starts, totals, tie=TIE):
     (F, B) bool: the bones tied with it (within `tie` of the largest, itself included)."""
     summed = face_weights(weights, corners, starts, totals)
     best = summed.max(axis=1)
-    owner = owners_from_weights(weights, corners, starts, totals)
+    owner = owners_from_face_weights(summed)
     tied = (summed >= (1.0 - tie) * best[:, None]) & (best[:, None] > 0)
     return owner, tied
 

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import skeleton as skel
 from .errors import InvalidInputError
+from .mesh import triangle_areas
 
 BONE_MODES = ("MATRIX", "SEGMENT")
 
@@ -50,8 +51,7 @@ class CarriedKeys:
 def vertex_bones(deformer, weld_index, face_owner):
     """Per original vertex, the owner bone of its largest incident face (-1: none)."""
     tris = deformer.triangles
-    u = deformer.rest[tris]
-    area = np.linalg.norm(np.cross(u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]), axis=1)
+    area = triangle_areas(deformer.rest, tris)
     bone = np.full(len(deformer.rest), -1, dtype=np.int64)
     order = np.argsort(area)  # later (larger) writes win
     bone[tris[order].ravel()] = np.repeat(face_owner[deformer.triangle_face[order]], 3)

@@ -24,9 +24,13 @@ def face_weights(weights, corners, starts, totals):
 def owners_from_weights(weights, corners, starts, totals):
     """Each face's owner: the bone with the largest summed weight over its vertices, -1 where
     its vertices carry no weight on any bone. weights (n, B); faces as Blender stores them."""
-    summed = face_weights(weights, corners, starts, totals)
+    return owners_from_face_weights(face_weights(weights, corners, starts, totals))
+
+
+def owners_from_face_weights(summed):
+    """owners_from_weights from the faces' summed weights (face_weights)."""
     owner = np.argmax(summed, axis=1).astype(np.int64) if summed.shape[1] else \
-        np.zeros(len(starts), np.int64)
+        np.zeros(len(summed), np.int64)
     owner[summed.max(axis=1, initial=0.0) <= 0] = -1
     return owner
 

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 
 from . import bands as bandlib
 from .errors import InvalidInputError
+from .mesh import triangle_areas
 from .rotations import (
     axis_angle_matrix,
     matrix_from_quat,
@@ -227,14 +228,11 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
     np.logical_and.at(single, pairs[:, 1], count[inverse.reshape(-1)] == 1)
     # Σ A r² of each (piece, bone), r the distance of a face's centroid from its bone.
     m = len(owner)
-    corner = points[:3 * m].reshape(m, 3, 3)
-    area = 0.5 * np.linalg.norm(np.cross(corner[:, 1] - corner[:, 0],
-                                         corner[:, 2] - corner[:, 0]), axis=1)
+    area = triangle_areas(points, np.arange(3 * m).reshape(m, 3))  # corners come first
     b = np.maximum(owner, 0)
-    head, axis = skeleton.heads[b], skeleton.tails[b] - skeleton.heads[b]
-    u = np.clip(((centroids - head) * axis).sum(axis=1)
-                / np.maximum((axis * axis).sum(axis=1), 1e-300), 0.0, 1.0)
-    r2 = ((centroids - head - u[:, None] * axis) ** 2).sum(axis=1)
+    along = point_parameters(skeleton, centroids, b)[:, None] * \
+        (skeleton.tails[b] - skeleton.heads[b])
+    r2 = ((centroids - skeleton.heads[b] - along) ** 2).sum(axis=1)
     keys, at = np.unique(piece * n + b, return_inverse=True)
     stiff = np.bincount(at.reshape(-1), np.where(owner >= 0, area * r2, 0.0))
 
@@ -401,10 +399,7 @@ def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share)
     if len(pts) == 0:
         return
     keys, inverse = unique_rows(np.stack([owner, twist_joint, tail_joint], axis=1))
-    order = np.argsort(inverse, kind="stable")
-    bounds = np.searchsorted(inverse[order], np.arange(len(keys) + 1))
-    for g, (b, j, tj) in enumerate(keys):
-        sel = order[bounds[g]:bounds[g + 1]]
+    for (b, j, tj), sel in zip(keys, _groups(inverse, len(keys)), strict=True):
         tt = t[sel]
         sel = pts[sel]
         if b < 0 or (j < 0 and tj < 0):
