@@ -88,12 +88,6 @@ def _evaluated_positions(obj):
     return vertex_positions(obj.evaluated_get(depsgraph).data)
 
 
-def _import(path):
-    from ..blender.commands import load
-
-    load(path)
-
-
 def _animation_range(arm, scene):
     from ..blender.commands import animation_range
 
@@ -344,6 +338,8 @@ def rigged_simple(path):
     """RiggedSimple with each triangle split in four twice (its weights interpolated)."""
     import bmesh
 
+    from ..blender.commands import import_skinned
+
     obj, arm = import_skinned(path)
     if arm.animation_data is not None:
         arm.animation_data.action = None  # the poses are set by hand
@@ -363,21 +359,6 @@ def rigged_simple(path):
     head = to_mesh[:3, :3] @ np.array(child.head_local) + to_mesh[:3, 3]
     axis = to_mesh[:3, :3] @ along_arm
     return obj, arm, child.name, (head, axis / np.linalg.norm(axis)), along_arm
-
-
-def import_skinned(path, mesh_name=None):
-    """Import a rig; keep the named mesh (default: the one with the most vertex groups)."""
-    import bpy
-
-    _import(path)
-    arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
-    obj = bpy.data.objects[mesh_name] if mesh_name else max(meshes,
-                                                             key=lambda o: len(o.vertex_groups))
-    for other in meshes:
-        if other is not obj:
-            bpy.data.objects.remove(other)
-    return obj, arm
 
 
 def set_pose(arm, bone, kind, degrees, segment_axis):
@@ -484,6 +465,8 @@ def run_quadruped(out_dir, method_names, say):
 
 def run_animations(data_dir, out_dir, method_names, say, rigs=ANIMATED):
     import bpy
+
+    from ..blender.commands import import_skinned
 
     rows, curves = [], {}
     for rig, mesh_name in rigs:

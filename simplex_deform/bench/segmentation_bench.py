@@ -58,29 +58,12 @@ def scores(owner, reference, areas, parents, accepted=None):
     return agree, gross
 
 
-def load_mesh(path, mesh=None):
-    """Import a rig; the named skinned mesh (default: the one with the most vertex groups), other
-    meshes removed. Returns (mesh object, armature object)."""
-    import bpy
-
-    from ..blender import commands
-
-    if mesh is None:
-        return commands.import_skinned(path)
-    commands.load(path)
-    arm = commands.find_armature()
-    obj = bpy.data.objects[mesh]
-    for other in [o for o in bpy.data.objects if o.type == "MESH" and o is not obj]:
-        bpy.data.objects.remove(other)
-    return obj, arm
-
-
 def measure_rig(path, mesh=None, weights=True):
     """Segment a rig's mesh and score it against the argmax of its skin weights. `weights=False`
     removes the vertex groups first (read for the reference only): the no-weights case."""
-    from ..blender import inputs, mesh_io, raycast
+    from ..blender import commands, inputs, mesh_io, raycast
 
-    obj, arm = load_mesh(path, mesh)
+    obj, arm = commands.import_skinned(path, mesh)
     m = inputs.read_mesh(obj)
     names = inputs.read_rig(arm).names
     reference_weights = mesh_io.vertex_group_weights(obj, names)

@@ -31,15 +31,19 @@ def load(path):
         bpy.ops.import_scene.gltf(filepath=os.path.abspath(path))
 
 
-def import_skinned(path):
-    """Load a rig and keep only its skinned mesh (the one with the most vertex groups; glTF
-    imports add small bone-shape meshes). Returns (mesh object, armature object)."""
+def import_skinned(path, mesh_name=None):
+    """Load a rig and keep only one mesh: `mesh_name`, else its skinned mesh (the one with the
+    most vertex groups; glTF imports add small bone-shape meshes). Returns (mesh object,
+    armature object)."""
     load(path)
     armature = find_armature()
     meshes = [o for o in bpy.data.objects if o.type == "MESH"]
     if not meshes:
         raise CommandError(f"{path} has no mesh")
-    obj = max(meshes, key=lambda o: len(o.vertex_groups))
+    if mesh_name is not None and mesh_name not in bpy.data.objects:
+        raise CommandError(f"no mesh named '{mesh_name}' in {path}")
+    obj = bpy.data.objects[mesh_name] if mesh_name is not None else \
+        max(meshes, key=lambda o: len(o.vertex_groups))
     for other in meshes:
         if other is not obj:
             bpy.data.objects.remove(other)
