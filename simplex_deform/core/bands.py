@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from .skeleton import segment_distance
+from .system import CORNERS
 
 
 @dataclass(frozen=True)
@@ -125,25 +126,40 @@ class BandSamples:
     bend: np.ndarray = None  # (samples, 4): the face's dh/du and its lever m/w (bend_lever)
 
 
-def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point_vertex,
-               point_face, blend_map="face"):
-    """The surface band of every joint (module docstring). point_vertex/point_face: the mesh
-    vertex and face of each simplex point (points of other kinds: vertex -1). blend_map (see
-    targets.TargetSettings): "face" gives every corner its face's mean h, "joint" each
-    point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1)."""
+def _face_groups(key, count):
+    """Faces of each key 0..count-1 (ascending within a group), from one stable sort: a loop
+    over joints then takes its faces without scanning every face again."""
+    order = np.argsort(key, kind="stable")
+    bounds = np.searchsorted(key[order], np.arange(count + 1))
+    return [order[bounds[g]:bounds[g + 1]] for g in range(count)]
+
+
+def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend_map="face"):
+    """The surface band of every joint (module docstring). The samples are the faces' corners:
+    point 3 f + k is corner k of face f (as targets.build_drivers numbers them). blend_map
+    (see targets.TargetSettings): "face" gives every corner its face's mean h, "joint" each
+    point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1).
+    Each joint's work is on its own faces (grouped once by owner and head joint) and its
+    surface distances stop past the band (`dijkstra`'s limit): 2.5 s -> 0.8 s at 150k vertices."""
     n = len(vertices)
     graph = surface_graph(vertices, triangles)
+    component = None  # the graph's connected parts, when a limited distance needs them
     anc = ancestor_matrix(skeleton.parents)
-    p_owner = owner[point_face]
-    p_piece = piece[point_face]
+    n_bones = len(skeleton.parents)
+    by_owner = _face_groups(np.where(owner >= 0, owner, n_bones), n_bones)
+    by_head = _face_groups(np.where(joints.head_joint >= 0, joints.head_joint, joints.count),
+                           joints.count)
+    in_pieces = np.zeros(int(piece.max(initial=0)) + 1, bool)
     radius = np.zeros(joints.count)
     width = np.zeros(joints.count)
     out_p, out_j, out_h, out_hf, out_bend = [], [], [], [], []
     centroids = vertices[triangles].mean(axis=1)
     for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
-        faces_c = np.nonzero(joints.head_joint == j)[0]
+        faces_c = by_head[j]
         pieces = np.unique(piece[faces_c])
-        faces_a = np.nonzero((owner == a) & np.isin(piece, pieces))[0]
+        in_pieces[:] = False
+        in_pieces[pieces] = True
+        faces_a = by_owner[a][in_pieces[piece[by_owner[a]]]]
         mark_a = np.zeros(n, bool)
         mark_a[triangles[faces_a].ravel()] = True
         mark_c = np.zeros(n, bool)
@@ -161,7 +177,16 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         w = scale * radius[j]
         if w <= 0:
             continue
-        dist = dijkstra(graph, directed=False, indices=boundary, min_only=True)
+        # Signed surface coordinate: c's side positive, shifted so that 0 is the joint's
+        # plane (owners from weights often reach past it: RiggedSimple's boundary lies 0.8
+        # of a band past its joint, and a band centred on the boundary bends the limb there:
+        # 3 radii, 90°: its end 9.0% of the size off the bone, 3.4% centred on the joint).
+        d = limb_direction(skeleton, np.array([a]), np.array([c]))[0]
+        shift = float(np.median((vertices[boundary] - skeleton.heads[c]) @ d))
+        # Distances past `limit` do not matter: there |g ± shift| >= w, so a corner's h is
+        # 0 or 1 either way, and a side reaching that far does not cap the band (below).
+        limit = (1.0 + 1e-6) * (w / REACH + abs(shift))
+        dist = dijkstra(graph, directed=True, indices=boundary, min_only=True, limit=limit)
         # The half-width is at most either side's reach from the joint's plane (below): a
         # band does not run past the end of a limb (a foot beyond a short ankle, a tail tip).
         # It stays symmetric about that plane, so the bend sits where the bones' corner is (a
@@ -174,48 +199,50 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, point
         # RobotExpressive's palm faces lay in up to 10 bands and turned inside out.
         kin = anc[:, c] | anc[a, :]
         kin[joints.child[joints.parent == a]] = True
-        kin = kin[np.maximum(p_owner, 0)] & (p_owner >= 0)
-        pts = np.nonzero((point_vertex >= 0) & np.isin(p_piece, pieces) & kin)[0]
-        c_pts = anc[p_owner[pts], c]
-        # Signed surface coordinate: c's side positive, shifted so that 0 is the joint's
-        # plane (owners from weights often reach past it: RiggedSimple's boundary lies 0.8
-        # of a band past its joint, and a band centred on the boundary bends the limb there:
-        # 3 radii, 90°: its end 9.0% of the size off the bone, 3.4% centred on the joint).
-        d = limb_direction(skeleton, np.array([a]), np.array([c]))[0]
-        shift = float(np.median((vertices[boundary] - skeleton.heads[c]) @ d))
-        g_all = dist[point_vertex[pts]]
-        gs = np.where(c_pts, g_all, -g_all) + shift
+        faces = np.concatenate([by_owner[b] for b in np.nonzero(kin)[0]])
+        faces = faces[in_pieces[piece[faces]]]
+        c_face = anc[owner[faces], c][:, None]
+        g = dist[triangles[faces]]
+        gs = np.where(c_face, g, -g) + shift
         finite = np.isfinite(gs)
-        reach_c = gs[finite & c_pts].max(initial=0.0)
-        reach_a = -gs[finite & ~c_pts].min(initial=0.0)
+        reach_c = gs[finite & c_face].max(initial=0.0)
+        reach_a = -gs[finite & ~c_face].min(initial=0.0)
+        if not finite.all():
+            # A corner the search reaches only past the limit: its side reaches past the band.
+            if component is None:
+                component = connected_components(graph, directed=True, connection="weak")[1]
+            reached = np.zeros(int(component.max()) + 1, bool)
+            reached[component[boundary]] = True
+            beyond = ~finite & reached[component[triangles[faces]]]
+            if (beyond & c_face).any():
+                reach_c = np.inf
+            if (beyond & ~c_face).any():
+                reach_a = np.inf
         w = min(w, REACH * reach_c, REACH * reach_a)
         width[j] = w
         if w <= 0:
             continue
-        inside = np.abs(gs) < w
         # Every corner of a face touching the band: its own h (from its vertex) and the
         # face's mean h (`blend_map` says which the map's linear part and pivot use).
-        faces = np.unique(point_face[pts[inside]])
-        corner = np.nonzero(np.isin(point_face, faces) & (point_vertex >= 0))[0]
-        c_side = anc[p_owner[corner], c]
-        gc = np.where(c_side, 1.0, -1.0) * dist[point_vertex[corner]] + shift
+        faces = np.sort(faces[(np.abs(gs) < w).any(axis=1)])
+        c_side = anc[owner[faces], c]
+        gc = np.where(c_side, 1.0, -1.0)[:, None] * dist[triangles[faces]] + shift
         uc = np.clip(gc / w, -1.0, 1.0)
         hc = profile(uc)
-        face_h = np.zeros(len(owner))
-        np.add.at(face_h, point_face[corner], hc / 3.0)
-        face_slope = np.zeros(len(owner))
-        np.add.at(face_slope, point_face[corner], profile_slope(uc) / 3.0)
-        out_bend.append(bend_lever(skeleton.heads[c], d, w, face_slope[point_face[corner]],
-                                   centroids[point_face[corner]]))
-        out_p.append(corner)
-        out_j.append(np.full(len(corner), j))
-        out_h.append(hc)
+        face_h = hc[:, 0] / 3.0 + hc[:, 1] / 3.0 + hc[:, 2] / 3.0
+        slope = profile_slope(uc)
+        face_slope = slope[:, 0] / 3.0 + slope[:, 1] / 3.0 + slope[:, 2] / 3.0
+        out_bend.append(np.repeat(bend_lever(skeleton.heads[c], d, w, face_slope,
+                                             centroids[faces]), CORNERS, axis=0))
+        out_p.append((CORNERS * faces[:, None] + np.arange(CORNERS)).ravel())
+        out_j.append(np.full(CORNERS * len(faces), j))
+        out_h.append(hc.ravel())
         if blend_map == "bone":
             # The pivot sits on the owner's bone and moves rigidly with it: 1 on c's side, 0 on
             # the other (the skin turns about the bone polyline, which keeps its corner).
-            out_hf.append(c_side.astype(np.float64))
+            out_hf.append(np.repeat(c_side.astype(np.float64), CORNERS))
         else:
-            out_hf.append(face_h[point_face[corner]])
+            out_hf.append(np.repeat(face_h, CORNERS))
     cat = _cat
     h, hf = cat(out_h, np.float64), cat(out_hf, np.float64)
     if blend_map == "face":

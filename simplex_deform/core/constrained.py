@@ -30,10 +30,13 @@ class FixedSplit:
 
     def reduce(self, rhs, fixed_values):
         """b_f - K_fc x_c, for (n, k) right-hand sides and (c, k) fixed values (or maps)."""
-        out = rhs[self.free]
+        return self.reduce_free(rhs[self.free], fixed_values)
+
+    def reduce_free(self, free_rhs, fixed_values):
+        """reduce() given b_f, the right-hand sides' rows of the free unknowns only."""
         if len(self.fixed):
-            out = out - self.coupling @ fixed_values
-        return out
+            return free_rhs - self.coupling @ fixed_values
+        return free_rhs
 
     def solve_free(self, reduced):
         return self.factor.solve(reduced) if self.factor is not None else reduced[:0]

@@ -285,7 +285,7 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
         follow[bone_pins] = len(points) + np.arange(len(bone_pins))
         points = np.concatenate([points, mesh.vertices[bone_pins]])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
-                            piece=mesh.triangle_piece)
+                            piece=mesh.triangle_piece, corner_vertex=tris.ravel())
     return TargetPoints(drivers, points, follow, orphans)
 
 
@@ -436,10 +436,12 @@ class SimplexDeformer:
         if self.drivers.stretch_terms:
             d, offset = stretch_axes(skeleton, self.drivers)
             self._stretch_axis = np.concatenate([d[:, :self.dim], -offset[:, None]], axis=1)
-        # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(targets.points, self.drivers.point_weights,
-                                    self.drivers.stretch_weights)
-        n_simplex = system.to_rhs.shape[1]
+        # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ,
+        # held as its drivers' columns and its bend stretch's (never stacked, then split).
+        point_map, point_stretch = self._point_maps(targets.points, self.drivers.point_weights,
+                                                    self.drivers.stretch_weights)
+        if point_stretch is None:
+            point_stretch = sp.csr_matrix((point_map.shape[0], 0))
         fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
         follow = fixed_driver < 0
@@ -453,18 +455,21 @@ class SimplexDeformer:
              (np.nonzero(follow)[0], targets.follow_point[fixed][follow])),
             shape=(len(fixed), point_map.shape[0]),
         )
-        fixed_map = (selector @ point_map + self._point_map(self.rest[fixed], external)).tocsr()
-        rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex], fixed_map).tocsr()
+        fixed_map = (selector @ point_map + self._point_maps(self.rest[fixed], external)[0])
+        # The right-hand side of the free vertices: to_rhs's columns are the simplex points,
+        # the first of the points (an empty column for each point after them).
+        to_rhs = system.to_rhs[split.free]
+        to_rhs = sp.csr_matrix((to_rhs.data, to_rhs.indices, to_rhs.indptr),
+                               shape=(len(split.free), point_map.shape[0]))
+        self._fixed_map = fixed_map.tocsr()
+        self._rhs_map = split.reduce_free(to_rhs @ point_map, self._fixed_map).tocsr()
         # A frame applies the drivers' columns as they are and the bend stretch's through
         # StretchMap (its terms are 4 frame coefficients times one vector per pair).
-        blocks = self._stride * self._k_total
         n_joints = len(self.drivers.joint_child)
-        self._fixed_map = fixed_map[:, :blocks]
-        self._rhs_map = rhs_map[:, :blocks]
-        self._fixed_stretch = StretchMap(fixed_map[:, blocks:], self.drivers.stretch_joint,
-                                         n_joints)
-        self._rhs_stretch = StretchMap(rhs_map[:, blocks:], self.drivers.stretch_joint,
-                                       n_joints)
+        fixed_stretch = selector @ point_stretch
+        self._fixed_stretch = StretchMap(fixed_stretch, self.drivers.stretch_joint, n_joints)
+        self._rhs_stretch = StretchMap(split.reduce_free(to_rhs @ point_stretch, fixed_stretch),
+                                       self.drivers.stretch_joint, n_joints)
 
     @property
     def fixed(self):
@@ -484,7 +489,13 @@ class SimplexDeformer:
         w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']), then
         w_pe (d_j·u_p − d_j·J_j) on the 4 bend stretch terms of each pair e = (driver, joint j)
         (targets.driver_transforms). `weights` a (P, K) sparse matrix, `stretch_weights`
-        (P, 4E) (None: no stretch); built as CSR directly from their CSR rows (no COO sort)."""
+        (P, 4E) (None: no stretch)."""
+        blocks, stretch = self._point_maps(points, weights, stretch_weights)
+        return blocks if stretch is None else sp.hstack([blocks, stretch], format="csr")
+
+    def _point_maps(self, points, weights, stretch_weights=None):
+        """_point_map as its drivers' columns and its bend stretch's (None without bend
+        stretch), both built as CSR directly from their CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
         weights = sp.csr_matrix(weights)
         weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
@@ -497,14 +508,22 @@ class SimplexDeformer:
         out = sp.csr_matrix((vals, cols, stride * weights.indptr),
                             shape=(len(points), stride * self._k_total))
         if not self.drivers.stretch_terms:
-            return out
+            return out, None
         if stretch_weights is None:
-            stretch = sp.csr_matrix((len(points), self.drivers.stretch_terms))
-        else:
-            stretch = sp.csr_matrix(stretch_weights, copy=True)
-            row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr))
-            stretch.data *= (u[row] * self._stretch_axis[stretch.indices // 4]).sum(axis=1)
-        return sp.hstack([out, stretch], format="csr")
+            return out, sp.csr_matrix((len(points), self.drivers.stretch_terms))
+        stretch = sp.csr_matrix(stretch_weights, copy=True)
+        stretch.sum_duplicates()
+        # d_j·u_p − d_j·J_j once per (point, pair), not for each of the pair's 4 terms: a
+        # row's terms of one pair are adjacent (sorted columns). (A sum over axis 1 of
+        # (entries, 4) took 1.3 s at 150k vertices.)
+        row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr))
+        pair = stretch.indices // 4
+        start = np.ones(len(pair), bool)
+        start[1:] = (row[1:] != row[:-1]) | (pair[1:] != pair[:-1])
+        start = np.flatnonzero(start)
+        factor = (u[row[start]] * self._stretch_axis[pair[start]]).sum(axis=1)
+        stretch.data *= np.repeat(factor, np.diff(np.append(start, len(pair))))
+        return out, stretch
 
     # ---- per frame -------------------------------------------------------------------------
 
@@ -638,12 +657,20 @@ class StretchMap:
     4x fewer products than on the 4E terms (DESIGN.md §1.3). Pairs come sorted by joint."""
 
     def __init__(self, linear, pair_joint, n_joints):
-        linear = sp.coo_matrix(linear)
+        linear = sp.csc_matrix(linear)
+        linear.sum_duplicates()  # each column's rows sorted, once
         rows, pairs = linear.shape[0], linear.shape[1] // 4
-        col, row = linear.col.astype(np.int64), linear.row.astype(np.int64)
-        key, entry = np.unique(col // 4 * rows + row, return_inverse=True)
+        col = np.repeat(np.arange(linear.shape[1]), np.diff(linear.indptr))
+        key = col // 4 * rows + linear.indices
+        # By (pair, row): a pair's 4 columns are 4 sorted runs, which a stable sort merges.
+        order = np.argsort(key, kind="stable")
+        ranked = key[order]
+        new = np.ones(len(key), bool)
+        new[1:] = ranked[1:] != ranked[:-1]
+        entry = np.cumsum(new) - 1
+        key = ranked[new]
         self.values = np.zeros((len(key), 4))
-        np.add.at(self.values, (entry, col % 4), linear.data)
+        self.values[entry, col[order] % 4] = linear.data[order]  # one value per (entry, term)
         indptr = np.searchsorted(key // rows, np.arange(pairs + 1))
         # CSC: joint j's entries are one run of the data (pairs sorted by joint).
         self.matrix = sp.csc_matrix((np.zeros(len(key)), key % rows, indptr),

@@ -146,27 +146,48 @@ def point_parameters(skeleton, points, bone):
     return np.clip((rel * skeleton.axes[bone]).sum(axis=1) / skeleton.lengths[bone], 0.0, 1.0)
 
 
-def point_vertices(points, n_corner_points):
+def point_vertices(points, n_corner_points, corner_vertex=None):
     """A vertex index per simplex corner point (points at the same rest position share one),
-    -1 for the points after the corners: the mesh's connectivity as the bands see it."""
+    -1 for the points after the corners: the mesh's connectivity as the bands see it.
+    corner_vertex (n_corner_points,): the mesh vertex each corner point sits on, when known:
+    then each vertex's position is ranked once, not each of its corners (the same numbering,
+    0.2 s -> 0.05 s at 150k vertices)."""
     out = np.full(len(points), -1, dtype=np.int64)
-    if n_corner_points:
-        # Rows in lexicographic order, numbered where they change (np.unique's numbering,
-        # 3x faster than np.unique(axis=0)).
-        p = points[:n_corner_points]
-        order = np.lexsort(p.T[::-1])
-        ranked = p[order]
-        new = np.ones(len(p), bool)
-        new[1:] = (ranked[1:] != ranked[:-1]).any(axis=1)
-        out[order] = np.cumsum(new) - 1
+    if not n_corner_points:
+        return out
+    p = points[:n_corner_points]
+    if corner_vertex is not None:
+        corner_vertex = np.asarray(corner_vertex, np.int64)
+        one_corner = np.full(int(corner_vertex.max()) + 1, -1, np.int64)
+        one_corner[corner_vertex] = np.arange(n_corner_points)
+        used = np.nonzero(one_corner >= 0)[0]
+        label = np.full(len(one_corner), -1, np.int64)
+        label[used] = _row_ranks(p[one_corner[used]])
+        out[:n_corner_points] = label[corner_vertex]
+    else:
+        out[:n_corner_points] = _row_ranks(p)
     return out
 
 
-def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None):
+def _row_ranks(rows):
+    """The rank of each row among the distinct rows, in lexicographic order (np.unique's
+    numbering, 3x faster than np.unique(axis=0))."""
+    order = np.lexsort(rows.T[::-1])
+    ranked = rows[order]
+    new = np.ones(len(rows), bool)
+    new[1:] = (ranked[1:] != ranked[:-1]).any(axis=1)
+    out = np.empty(len(rows), np.int64)
+    out[order] = np.cumsum(new) - 1
+    return out
+
+
+def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None,
+                  corner_vertex=None):
     """Drivers for faces (owner per face) and the weights of the given points (each belonging
     to face point_face[p]; the first 3 per face are its corners in face order, as the
     deformer builds them; further points, e.g. orphan vertices, follow their face's owner).
-    piece (faces,) the connected piece of each face (None: one piece)."""
+    piece (faces,) the connected piece of each face (None: one piece); corner_vertex
+    (3 faces,) the mesh vertex of each corner, if known (point_vertices)."""
     owner = np.asarray(owner, dtype=np.int64)
     m = len(owner)
     piece = np.zeros(m, dtype=np.int64) if piece is None else np.asarray(piece, np.int64)
@@ -183,7 +204,7 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
     p_head = joints.head_joint[point_face]  # the joint (effective parent, owner) of each point
     twist = p_head >= 0 if settings.twist else np.zeros(len(points), bool)
     samples = _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t,
-                            centroids)
+                            centroids, corner_vertex)
     in_band = np.zeros(len(points), bool)
     in_band[samples.point] = True
     share, tail = twist_shares(skeleton, joints, owner, piece, settings, points, centroids)
@@ -200,8 +221,8 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
                         skeleton.lengths[b])
         pivot = np.zeros((len(points), 3))
         pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
-        _chain_drivers(table, band, samples, p_owner, p_head, twist, t, piece[point_face],
-                       joints, skeleton, pivot, settings, share)
+        _chain_drivers(table, band, samples, p_owner, twist, t, piece[point_face], joints,
+                       skeleton, pivot, settings, share, owner, piece)
     quantised = settings.levels is not None and settings.blend_map != "bone"
     return table.drivers(len(points), joints, samples, quantised)
 
@@ -221,7 +242,10 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
         return share, tail
     n = len(skeleton.parents)
     on = joints.head_joint >= 0
-    pairs = np.unique(np.stack([piece[on], joints.head_joint[on]], axis=1), axis=0)
+    # The (piece, joint) pairs present, as one integer key each (np.unique(axis=0) sorts
+    # bytes: 0.4 s at 150k vertices).
+    key = _unique_ints(piece[on] * joints.count + joints.head_joint[on])[0]
+    pairs = np.stack([key // joints.count, key % joints.count], axis=1)
     a, c = joints.parent[pairs[:, 1]], joints.child[pairs[:, 1]]  # per (piece, joint)
     _, inverse, count = np.unique(pairs[:, 0] * n + a, return_inverse=True, return_counts=True)
     single = np.ones(joints.count, bool)
@@ -233,8 +257,8 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
     along = point_parameters(skeleton, centroids, b)[:, None] * \
         (skeleton.tails[b] - skeleton.heads[b])
     r2 = ((centroids - skeleton.heads[b] - along) ** 2).sum(axis=1)
-    keys, at = np.unique(piece * n + b, return_inverse=True)
-    stiff = np.bincount(at.reshape(-1), np.where(owner >= 0, area * r2, 0.0))
+    keys, at = _unique_ints(piece * n + b)
+    stiff = np.bincount(at, np.where(owner >= 0, area * r2, 0.0))
 
     def stiffness(key):
         i = np.minimum(np.searchsorted(keys, key), len(keys) - 1)
@@ -261,7 +285,8 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
     return share, tail
 
 
-def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t, centroids):
+def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t, centroids,
+                  corner_vertex=None):
     if settings.joint_blend <= 0.0 or joints.count == 0:
         zero = np.zeros(joints.count)
         return bandlib.BandSamples(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
@@ -278,12 +303,12 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
                                    samples.h[corner], samples.radius, samples.width,
                                    samples.h_face[corner], samples.bend[corner])
     corners = 3 * m
-    vertex = point_vertices(points, corners)
+    vertex = point_vertices(points, corners, corner_vertex)
     tris = vertex[:corners].reshape(m, 3)
     rest = np.zeros((int(tris.max()) + 1, 3))
     rest[tris.ravel()] = points[:corners]
     return bandlib.limb_bands(rest, tris, owner, piece, skeleton, joints,
-                              settings.joint_blend, vertex, point_face, settings.blend_map)
+                              settings.joint_blend, settings.blend_map)
 
 
 class _DriverTable:
@@ -333,20 +358,15 @@ class _DriverTable:
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
         # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze).
         lever = bend[:, 0] * np.sqrt((bend[:, 1:] ** 2).sum(axis=1))
-        for j in np.unique(jnt):
-            on = jnt == j
-            limits[j] = bend[on, 0].max(), lever[on].max()
+        np.maximum.at(limits[:, 0], jnt, bend[:, 0])  # h' > 0 on every link (link_stretch)
+        np.maximum.at(limits[:, 1], jnt, lever)
         drv = driver_id[drv]
         # Pairs sorted by joint, then driver (the deformer's): one integer key per pair.
         span = int(drv.max()) + 1
-        keys, back = np.unique(jnt * span + drv, return_inverse=True)
-        back = back.reshape(-1)
+        keys, back = _unique_ints(jnt * span + drv)
         pairs = np.stack([keys % span, keys // span], axis=1)
         coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
-        rows = np.repeat(pts, 4)
-        cols = (4 * back[:, None] + np.arange(4)).ravel()
-        vals = (w[:, None] * coef).ravel()
-        weights = sp.csr_matrix((vals, (rows, cols)), shape=(n_points, 4 * len(pairs)))
+        weights = _term_rows(pts, back, w[:, None] * coef, n_points, len(pairs))
         weights.eliminate_zeros()
         return pairs, weights, limits
 
@@ -392,6 +412,25 @@ class _DriverTable:
                        pairs[:, 0].copy(), pairs[:, 1].copy(), stretch_weights, plan, limits)
 
 
+def _term_rows(rows, pairs, values, n_rows, n_pairs):
+    """The (n_rows, 4 n_pairs) CSR matrix with values[e] (4 each) at row rows[e], columns
+    4 pairs[e] + 0..3, duplicates summed: the entries are put in order once, as (row, pair),
+    not 4 times as many (row, column) triplets (0.63 s -> 0.2 s at 150k vertices)."""
+    k = values.shape[1]
+    # The position of each entry in CSR order, found by scipy's conversion itself (a linear
+    # bucket sort by row): 1-based entry numbers as data, exact in float64.
+    order = sp.csr_matrix((np.arange(1.0, len(rows) + 1), (rows, pairs)),
+                          shape=(n_rows, n_pairs))
+    if order.nnz != len(rows):  # some (row, pair) twice: sum them as triplets
+        cols = (k * pairs[:, None] + np.arange(k)).ravel()
+        return sp.csr_matrix((values.ravel(), (np.repeat(rows, k), cols)),
+                             shape=(n_rows, k * n_pairs))
+    entry = order.data.astype(np.int64) - 1
+    return sp.csr_matrix((values[entry].ravel(), (k * order.indices[:, None] +
+                                                  np.arange(k)).ravel(), k * order.indptr),
+                         shape=(n_rows, k * n_pairs))
+
+
 def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share):
     """The owner's own map; with a spread twist piecewise-linear in t over `levels` samples
     (exact per point when levels is None): 1 - share of its head joint's twist turned in
@@ -433,24 +472,98 @@ H_LEVELS = {"limb": 16, "bone": 64}
 
 def unique_rows(a, return_index=False):
     """np.unique(a, axis=0, return_inverse=True) (and return_index) for rows of few distinct
-    values per column: each column ranked, the ranks combined into one integer key (far faster
-    than sorting rows as bytes: 5 s -> 0.3 s at 150k vertices)."""
+    values per column, far faster than sorting rows as bytes (5 s -> 0.3 s at 150k vertices):
+    integer rows as one integer key of the columns' ranks (counted in a table where their
+    range is small, no sort at all); other rows by one sort of a hash of each row, checked
+    against the rows themselves, with the distinct rows then put in order."""
     a = np.asarray(a)
     if a.ndim != 2 or len(a) == 0 or a.shape[1] == 0:
         out = np.unique(a, axis=0, return_index=True, return_inverse=True)
         return out if return_index else (out[0], out[2])
+    integer = np.issubdtype(a.dtype, np.integer) or a.dtype == bool
+    got = _hashed_rows(a) if not integer else None
+    if got is None:
+        got = _ranked_rows(a)
+    if got is None:  # too many combinations for one key: sort as bytes
+        out = np.unique(a, axis=0, return_index=True, return_inverse=True)
+        return out if return_index else (out[0], out[2].reshape(-1))
+    first, inverse = got
+    return (a[first], first, inverse) if return_index else (a[first], inverse)
+
+
+def _small_range(values):
+    """(lowest value, range) of integers when a table over the range is cheap, else None."""
+    lo, hi = int(values.min()), int(values.max())
+    return (lo, hi - lo + 1) if hi - lo < 4 * len(values) + 1024 else None
+
+
+def _unique_ints(values, return_index=False):
+    """np.unique(values, return_inverse=True) (and return_index) of integers: by a table of
+    the values present where their range is small (no sort), else np.unique. Returns
+    (distinct values, inverse) or (distinct values, first, inverse)."""
+    small = _small_range(values)
+    if small is None:
+        out = np.unique(values, return_index=return_index, return_inverse=True)
+        return out[:-1] + (out[-1].reshape(-1),)
+    lo, span = small
+    shifted = values - lo
+    present = np.zeros(span, bool)
+    present[shifted] = True
+    distinct = np.flatnonzero(present)
+    inverse = (np.cumsum(present) - 1)[shifted]
+    if not return_index:
+        return distinct + lo, inverse
+    first = np.full(len(distinct), len(values), np.int64)
+    np.minimum.at(first, inverse, np.arange(len(values)))
+    return distinct + lo, first, inverse
+
+
+def _ranked_rows(a):
+    """(first, inverse) of unique_rows from one integer key of the columns' ranks (the rows'
+    lexicographic order), or None when the key would overflow."""
     key = np.zeros(len(a), dtype=np.int64)
     span = 1
     for column in a.T:
-        values, rank = np.unique(column, return_inverse=True)
-        if span * len(values) >= 2**62:  # too many combinations for one key: sort as bytes
-            out = np.unique(a, axis=0, return_index=True, return_inverse=True)
-            return out if return_index else (out[0], out[2].reshape(-1))
+        if np.issubdtype(column.dtype, np.integer) or column.dtype == bool:
+            values, rank = _unique_ints(column.astype(np.int64, copy=False))
+        else:
+            values, rank = np.unique(column, return_inverse=True)
+        if span * len(values) >= 2**62:
+            return None
         key = key * len(values) + rank.reshape(-1)
         span *= len(values)
-    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    return (a[first], first, inverse) if return_index else (a[first], inverse)
+    _, first, inverse = _unique_ints(key, return_index=True)
+    return first, inverse
+
+
+_HASH_MULTIPLIER = np.uint64(0x9E3779B97F4A7C15)
+
+
+def _hashed_rows(a):
+    """(first, inverse) of unique_rows from one sort of a 64-bit hash of each row's values
+    (-0.0 taken as 0.0), the distinct rows then ranked in lexicographic order; None when two
+    different rows share a hash (then the caller ranks columns)."""
+    code = np.zeros(len(a), np.uint64)
+    with np.errstate(over="ignore"):
+        for column in np.asarray(a, np.float64).T:
+            code ^= (column + 0.0).view(np.uint64)  # + 0.0: -0.0 becomes 0.0
+            code *= _HASH_MULTIPLIER
+            code ^= code >> np.uint64(29)
+    order = np.argsort(code)
+    ranked = code[order]
+    new = np.ones(len(a), bool)
+    new[1:] = ranked[1:] != ranked[:-1]
+    inverse = np.empty(len(a), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    first = np.full(int(new.sum()), len(a), np.int64)
+    np.minimum.at(first, inverse, np.arange(len(a)))
+    distinct = a[first]
+    if not (distinct[inverse] == a).all():
+        return None
+    order = np.lexsort(distinct.T[::-1])
+    rank = np.empty(len(order), np.int64)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[inverse]
 
 
 def _groups(inverse, count):
@@ -460,15 +573,16 @@ def _groups(inverse, count):
     return [order[bounds[g]:bounds[g + 1]] for g in range(count)]
 
 
-def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joints,
-                   skeleton, p_pivot, settings, share):
+def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, skeleton,
+                   p_pivot, settings, share, face_owner, face_piece):
     """Drivers for points inside bands (module docstring). Points are grouped by owner, piece
     and the set of joints whose bands hold them, so each chain's structure is worked out once
     per group, not per point. Inside a group the fractions h are rounded (H_LEVELS) and the
     spread twist is sampled at `levels` values of t (piecewise-linear, as outside the bands),
     and equal drivers are shared; with levels=None, or the "bone" map (a pivot per point),
     every point is its own driver."""
-    order = np.lexsort((samples.joint, samples.point))
+    # Samples by point, then joint (one integer key: 3x faster than lexsort).
+    order = np.argsort(samples.point * max(joints.count, 1) + samples.joint, kind="stable")
     s_point, s_joint = samples.point[order], samples.joint[order]
     s_h, s_hf, s_bend = samples.h[order], samples.h_face[order], samples.bend[order]
     starts = np.searchsorted(s_point, band)
@@ -489,8 +603,9 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
     child_depth = bone_depths(skeleton.parents)[joints.child]
     # The head joint of (piece, bone): the chain climbs through these.
     head_of = {}
-    sel = p_head >= 0
-    for pc, b, j in unique_rows(np.stack([p_piece[sel], p_owner[sel], p_head[sel]], 1))[0]:
+    sel = joints.head_joint >= 0
+    for pc, b, j in unique_rows(np.stack([face_piece[sel], face_owner[sel],
+                                          joints.head_joint[sel]], 1))[0]:
         head_of[(int(pc), int(b))] = int(j)
     sig = np.concatenate([np.stack([p_owner[band], p_piece[band], twist[band]], 1), slots], 1)
     groups, inverse = unique_rows(sig)

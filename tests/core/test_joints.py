@@ -248,8 +248,7 @@ def test_a_band_holds_only_its_joints_own_bones():
     piece = np.zeros(len(t), np.int64)
     joints = bands.face_joints(sk.parents, owner, piece)
     point_face = np.repeat(np.arange(len(t)), 3)
-    s = bands.limb_bands(v, t, owner, piece, sk, joints, DEFAULT_JOINT_BLEND, t.ravel(),
-                         point_face)
+    s = bands.limb_bands(v, t, owner, piece, sk, joints, DEFAULT_JOINT_BLEND)
     by_joint = {(int(a), int(b)): set(owner[point_face[s.point[s.joint == j]]].tolist())
                 for j, (a, b) in enumerate(zip(joints.parent, joints.child, strict=True))}
     assert by_joint[(1, 3)] >= {1, 3}
