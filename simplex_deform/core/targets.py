@@ -357,7 +357,7 @@ class _DriverTable:
             return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0)), limits
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
         # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze).
-        lever = bend[:, 0] * np.sqrt((bend[:, 1:] ** 2).sum(axis=1))
+        lever = bend[:, 0] * np.sqrt(_sum_columns(bend[:, 1:] ** 2))
         np.maximum.at(limits[:, 0], jnt, bend[:, 0])  # h' > 0 on every link (link_stretch)
         np.maximum.at(limits[:, 1], jnt, lever)
         drv = driver_id[drv]
@@ -365,8 +365,10 @@ class _DriverTable:
         span = int(drv.max()) + 1
         keys, back = _unique_ints(jnt * span + drv)
         pairs = np.stack([keys % span, keys // span], axis=1)
-        coef = np.concatenate([bend[:, :1], bend[:, :1] * bend[:, 1:]], axis=1)
-        weights = _term_rows(pts, back, w[:, None] * coef, n_points, len(pairs))
+        values = np.empty((len(w), 4))  # w [h', h' l]
+        values[:, 0] = w * bend[:, 0]
+        values[:, 1:] = w[:, None] * (bend[:, :1] * bend[:, 1:])
+        weights = _term_rows(pts, back, values, n_points, len(pairs))
         weights.eliminate_zeros()
         return pairs, weights, limits
 
@@ -426,9 +428,19 @@ def _term_rows(rows, pairs, values, n_rows, n_pairs):
         return sp.csr_matrix((values.ravel(), (np.repeat(rows, k), cols)),
                              shape=(n_rows, k * n_pairs))
     entry = order.data.astype(np.int64) - 1
-    return sp.csr_matrix((values[entry].ravel(), (k * order.indices[:, None] +
-                                                  np.arange(k)).ravel(), k * order.indptr),
+    index = np.int32 if k * n_pairs < 2**31 and k * len(rows) < 2**31 else np.int64
+    cols = (k * order.indices.astype(index)[:, None] + np.arange(k, dtype=index)).ravel()
+    return sp.csr_matrix((values[entry].ravel(), cols, k * order.indptr.astype(index)),
                          shape=(n_rows, k * n_pairs))
+
+
+def _sum_columns(a):
+    """a.sum(axis=1) of a few columns, the same sums in the same order, as column adds
+    (numpy's reduction over a short last axis is ~10x slower)."""
+    out = a[:, 0].copy()
+    for c in range(1, a.shape[1]):
+        out += a[:, c]
+    return out
 
 
 def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share):
@@ -588,16 +600,14 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
     starts = np.searchsorted(s_point, band)
     counts = np.searchsorted(s_point, band, side="right") - starts
     width = int(counts.max())
+    # Each band point's samples in slots: their joints, and where they are in the sorted
+    # samples (a group gathers its h, h_face and bend lever from there).
     slots = np.full((len(band), width), -1, dtype=np.int64)
-    hs = np.zeros((len(band), width))
-    hfs = np.zeros((len(band), width))
-    bends = np.zeros((len(band), width, 4))
+    at = np.zeros((len(band), width), dtype=np.int64)
     for s in range(width):
-        ok = counts > s
-        slots[ok, s] = s_joint[starts[ok] + s]
-        hs[ok, s] = s_h[starts[ok] + s]
-        hfs[ok, s] = s_hf[starts[ok] + s]
-        bends[ok, s] = s_bend[starts[ok] + s]
+        ok = np.flatnonzero(counts > s)
+        at[ok, s] = starts[ok] + s
+        slots[ok, s] = s_joint[at[ok, s]]
     anc = bandlib.ancestor_matrix(skeleton.parents)
     stretch = settings.bend_stretch > 0 and settings.band == "limb"
     child_depth = bone_depths(skeleton.parents)[joints.child]
@@ -614,8 +624,8 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
         o, pc, tw = int(row[0]), int(row[1]), bool(row[2])
         js = [int(x) for x in row[3:] if x >= 0]
         idx = members[g]
-        col = {int(j): (hs[idx, s], hfs[idx, s], bends[idx, s]) for s, j in enumerate(row[3:])
-               if j >= 0}
+        col = {int(j): (s_h[at[idx, s]], s_hf[at[idx, s]], s_bend[at[idx, s]])
+               for s, j in enumerate(row[3:]) if j >= 0}
         pts = band[idx]
         n = len(pts)
         # The chain climbs from the owner along its effective parents to the parent of the
@@ -694,10 +704,10 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
             ids = table.add(np.full(k, base), np.full(k, base_joint), bt[first],
                             (np.tile(js_arr, (k, 1)), hf[first], tau_s[first], hf[first]))
             keep = ws > 0
-            table.link(pts[keep], ids[back[keep]], ws[keep])
+            linked = pts[keep], ids[back[keep]], ws[keep]
+            table.link(*linked)
             for s, j in enumerate(js_arr if stretch else ()):
-                table.link_stretch(pts[keep], ids[back[keep]], ws[keep],
-                                   np.full(int(keep.sum()), j), bend[keep, s])
+                table.link_stretch(*linked, np.full(len(linked[0]), j), bend[keep, s])
 
 
 def joint_twists(skeleton, transforms, parent, child):
