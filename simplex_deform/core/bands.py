@@ -78,15 +78,17 @@ def face_joints(parents, owner, piece):
 
 
 def surface_graph(vertices, triangles):
-    """Symmetric sparse edge-length graph of the mesh (each edge once)."""
+    """Symmetric sparse edge-length graph of the mesh (each edge once each way)."""
     n = len(vertices)
-    e = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
-    key = np.unique(e[:, 0] * n + e[:, 1])  # one integer per edge: 25x faster than rows
-    e = np.stack([key // n, key % n], axis=1)
-    w = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+    a, b = triangles[:, [0, 1, 2]].ravel(), triangles[:, [1, 2, 0]].ravel()
+    lo, hi = np.minimum(a, b).astype(np.int64), np.maximum(a, b).astype(np.int64)
+    key = np.unique(lo * n + hi)  # one integer per edge: 25x faster than rows
+    lo, hi = key // n, key % n
+    w = np.linalg.norm(vertices[lo] - vertices[hi], axis=1)
     w = np.maximum(w, 1e-12)  # a zero-length edge would vanish from the sparse graph
-    g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    return g + g.T
+    # Both directions at once (no transpose and sum of two matrices).
+    return sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([lo, hi]),
+                                                     np.concatenate([hi, lo]))), shape=(n, n))
 
 
 REACH = 1.0  # a band's half-width is at most this fraction of either side's reach
@@ -134,13 +136,15 @@ def _face_groups(key, count):
     return [order[bounds[g]:bounds[g + 1]] for g in range(count)]
 
 
-def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend_map="face"):
+def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend_map="face",
+               centroids=None):
     """The surface band of every joint (module docstring). The samples are the faces' corners:
     point 3 f + k is corner k of face f (as targets.build_drivers numbers them). blend_map
     (see targets.TargetSettings): "face" gives every corner its face's mean h, "joint" each
     point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1).
-    Each joint's work is on its own faces (grouped once by owner and head joint) and its
-    surface distances stop past the band (`dijkstra`'s limit): 2.5 s -> 0.8 s at 150k vertices."""
+    centroids (faces, 3): the faces' centroids, if known. Each joint's work is on its own
+    faces (grouped once by owner and head joint) and its surface distances stop past the
+    band (`dijkstra`'s limit): 2.5 s -> 0.8 s at 150k vertices."""
     n = len(vertices)
     graph = surface_graph(vertices, triangles)
     component = None  # the graph's connected parts, when a limited distance needs them
@@ -153,7 +157,8 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend
     radius = np.zeros(joints.count)
     width = np.zeros(joints.count)
     out_p, out_j, out_h, out_hf, out_bend = [], [], [], [], []
-    centroids = vertices[triangles].mean(axis=1)
+    if centroids is None:
+        centroids = vertices[triangles].mean(axis=1)
     for j, (a, c) in enumerate(zip(joints.parent, joints.child, strict=True)):
         faces_c = by_head[j]
         pieces = np.unique(piece[faces_c])
@@ -207,7 +212,7 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend
         finite = np.isfinite(gs)
         reach_c = gs[finite & c_face].max(initial=0.0)
         reach_a = -gs[finite & ~c_face].min(initial=0.0)
-        if not finite.all():
+        if min(REACH * reach_c, REACH * reach_a) < w and not finite.all():
             # A corner the search reaches only past the limit: its side reaches past the band.
             if component is None:
                 component = connected_components(graph, directed=True, connection="weak")[1]

@@ -25,6 +25,7 @@ from .targets import TargetSettings, build_drivers, driver_transforms, stretch_a
 ENERGIES = ("anchor", "beta")
 PATHS = ("auto", "solve", "phi")
 PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
+NOT_FIXED = -2  # _constraints: the vertex is a free unknown
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
 TIMING_REPEATS = 3
 PHI_BLOCK_COLUMNS = 16  # Φ is solved this many columns at a time (build_phi)
@@ -103,6 +104,13 @@ class RestMesh:
             self._areas = meshlib.triangle_areas(self.vertices, self.triangles)
         return self._areas
 
+    @property
+    def centroids(self):
+        """(m, 3) rest triangle centroids, computed once per bind."""
+        if getattr(self, "_centroids", None) is None:
+            self._centroids = self.vertices[self.triangles].mean(axis=1)
+        return self._centroids
+
 
 def bind(
     vertices,
@@ -173,12 +181,12 @@ def bind(
     say(0.2, "assembly")
     beta_eff = float(beta) / meshlib.bounding_diagonal(mesh.vertices) ** 2 \
         if energy == "beta" else 0.0
-    system = assemble(build_simplices(mesh.vertices, mesh.triangles, mesh.dim),
+    system = assemble(build_simplices(mesh.vertices, mesh.triangles, mesh.dim, mesh.areas),
                       len(mesh.vertices), beta_eff)
     report.timings.assembly = time.perf_counter() - t0
     say(0.3, "factorisation")
     t0 = time.perf_counter()
-    fixed = np.array(sorted(constrained), dtype=np.int64)
+    fixed = np.flatnonzero(constrained != NOT_FIXED)
     split = precompute(system.matrix, fixed, solver)
     report.timings.factorisation = time.perf_counter() - t0
     report.system_nnz = int(split.free_matrix.nnz)
@@ -186,7 +194,7 @@ def bind(
         report.factor_nnz = split.factor.factor_nnz
         report.backend = split.factor.backend
     t0 = time.perf_counter()
-    fixed_driver = np.array([constrained[int(v)] for v in split.fixed], dtype=np.int64)
+    fixed_driver = constrained[split.fixed]
     deformer = SimplexDeformer(mesh, skeleton, settings, targets, int(external_drivers),
                                system, split, fixed_driver, report)
     report.timings.elimination = time.perf_counter() - t0
@@ -260,7 +268,7 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
     bone, and a piece's anchor, follow their owner's own map (never a joint band's blend)."""
     n, tris = len(mesh.vertices), mesh.triangles
     area = mesh.areas
-    centroids = mesh.vertices[tris].mean(axis=1)
+    centroids = mesh.centroids
     used = np.zeros(n, bool)
     used[tris.ravel()] = True
     orphans = np.nonzero(~used)[0]
@@ -322,21 +330,19 @@ def _piece_roles(mesh, pins):
 
 
 def _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta, report):
-    """Constrained vertex -> driver (PIN_FOLLOWS_BONE or an external driver): pins, orphan
-    vertices, every vertex of a rigid piece, and the anchors of the free pieces (anchored
-    energy)."""
-    constrained = {int(v): int(d) for v, d in zip(pins, pin_drivers, strict=True)}
-    for v in targets.orphans:
-        constrained.setdefault(int(v), PIN_FOLLOWS_BONE)
+    """(n,) the driver of each constrained vertex (PIN_FOLLOWS_BONE or an external driver),
+    NOT_FIXED elsewhere: pins, orphan vertices, every vertex of a rigid piece, and the
+    anchors of the free pieces (anchored energy)."""
+    constrained = np.full(len(mesh.vertices), NOT_FIXED, dtype=np.int64)
+    constrained[targets.orphans] = PIN_FOLLOWS_BONE
+    constrained[pins] = pin_drivers  # a pinned orphan keeps its pin's driver
     rigid_vertex = pieces.rigid[mesh.piece]
-    for v in np.nonzero(rigid_vertex)[0]:
-        constrained[int(v)] = PIN_FOLLOWS_BONE
+    constrained[rigid_vertex] = PIN_FOLLOWS_BONE
     mesh.rigid_bone = np.where(rigid_vertex, pieces.bone[mesh.piece], -1)
     report.pieces = pieces.count
     report.rigid_pieces = int(pieces.rigid.sum())
     if pieces.free and energy == "anchor":
-        for v in anchors:
-            constrained[int(v)] = PIN_FOLLOWS_BONE
+        constrained[anchors] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
     elif pieces.free and beta == 0:
         raise SingularSystemError(
@@ -386,20 +392,26 @@ def _piece_anchors(mesh, area, pieces, skeleton):
     limb radii wide covered a short cylinder's whole base bone and, anchored at its middle,
     the base moved 0.8% of the size), the one nearest their area centroid."""
     rest, tris, tri_owner = mesh.vertices, mesh.triangles, mesh.owner
-    centroids = rest[tris].mean(axis=1)
+    centroids = mesh.centroids
     tri_piece = mesh.triangle_piece
     depth = bone_depths(skeleton.parents) if skeleton is not None else None
     anchors = []
+    # Each piece's faces (ascending), from one sort, not a scan of every face per piece.
+    order = np.argsort(tri_piece, kind="stable")
+    ranked = tri_piece[order]
     for p in pieces:
-        sel = tri_piece == p
-        owned = sel & (tri_owner >= 0)
-        if depth is not None and owned.any():
-            root_depth = depth[tri_owner[owned]].min()
-            roots = np.unique(tri_owner[owned][depth[tri_owner[owned]] == root_depth])
-            sel = owned & np.isin(tri_owner, roots)
+        faces = order[np.searchsorted(ranked, p):np.searchsorted(ranked, p, side="right")]
+        sel = faces[tri_owner[faces] >= 0]  # owned
+        if depth is not None and len(sel):
+            root_depth = depth[tri_owner[sel]].min()
+            roots = np.unique(tri_owner[sel][depth[tri_owner[sel]] == root_depth])
+            sel = sel[np.isin(tri_owner[sel], roots)]
+        else:
+            sel = faces
+        rest_of_piece = np.setdiff1d(faces, sel, assume_unique=True)
         c = (centroids[sel] * area[sel, None]).sum(axis=0) / area[sel].sum()
         verts = np.unique(tris[sel])
-        others = np.unique(tri_owner[(tri_piece == p) & (tri_owner >= 0) & ~sel])
+        others = np.unique(tri_owner[rest_of_piece][tri_owner[rest_of_piece] >= 0])
         if len(others):
             joint = np.linalg.norm(rest[verts][:, None] - skeleton.heads[others][None], axis=2)
             clear = joint.min(axis=1)
@@ -512,17 +524,12 @@ class SimplexDeformer:
         if stretch_weights is None:
             return out, sp.csr_matrix((len(points), self.drivers.stretch_terms))
         stretch = sp.csr_matrix(stretch_weights, copy=True)
-        stretch.sum_duplicates()
-        # d_j·u_p − d_j·J_j once per (point, pair), not for each of the pair's 4 terms: a
-        # row's terms of one pair are adjacent (sorted columns). (A sum over axis 1 of
-        # (entries, 4) took 1.3 s at 150k vertices.)
-        row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr))
-        pair = stretch.indices // 4
-        start = np.ones(len(pair), bool)
-        start[1:] = (row[1:] != row[:-1]) | (pair[1:] != pair[:-1])
-        start = np.flatnonzero(start)
-        factor = (u[row[start]] * self._stretch_axis[pair[start]]).sum(axis=1)
-        stretch.data *= np.repeat(factor, np.diff(np.append(start, len(pair))))
+        # d_j·u_p − d_j·J_j once per (point, pair), for its 4 adjacent terms (Drivers'
+        # stretch_weights): a sum over the (entries, 4) of every term took 1.3 s at 150k.
+        terms = stretch.data.reshape(-1, 4)
+        row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr) // 4)
+        pair = stretch.indices[::4] // 4
+        terms *= (u[row] * self._stretch_axis[pair]).sum(axis=1)[:, None]
         return out, stretch
 
     # ---- per frame -------------------------------------------------------------------------

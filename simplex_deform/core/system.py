@@ -42,12 +42,14 @@ class Simplices:
         return self.points.shape[0] * CORNERS
 
 
-def build_simplices(vertices, triangles, dim):
-    """Simplices of a triangle mesh (DESIGN.md §1.1); triangles must be non-degenerate."""
+def build_simplices(vertices, triangles, dim, areas=None):
+    """Simplices of a triangle mesh (DESIGN.md §1.1); triangles must be non-degenerate.
+    areas: the triangles' areas (mesh.triangle_areas), if already known."""
     points = vertices[triangles]
     e1 = points[:, 0] - points[:, 2]
     e2 = points[:, 1] - points[:, 2]
-    twice_area = np.linalg.norm(triangle_normals(vertices, triangles), axis=1)
+    twice_area = np.linalg.norm(triangle_normals(vertices, triangles), axis=1) \
+        if areas is None else 2.0 * areas
     # R = [[a, b], [0, c]]: the edges [e1, e2] in an orthonormal frame of the triangle's plane
     # (for a planar mesh that is U = [u1-u3, u2-u3] up to a rotation, which E ignores).
     a = np.linalg.norm(e1, axis=1)

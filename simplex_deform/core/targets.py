@@ -118,7 +118,8 @@ class Drivers:
     band_radius: np.ndarray = None  # (J,) the limb's radius at each joint (0: no band)
     band_width: np.ndarray = None  # (J,) half-width of each joint's band
     # The bend stretch of (driver, joint) pairs (_DriverTable._stretch_terms): 4 vector terms
-    # per pair, stretch_weights (P, 4E) the points' weights on them.
+    # per pair, stretch_weights (P, 4E) the points' weights on them, canonical CSR with all
+    # 4 terms of each (point, pair) stored, adjacent (zeros included).
     stretch_source: np.ndarray = None  # (E,) the driver whose map is stretched
     stretch_joint: np.ndarray = None  # (E,) the joint whose bend stretches it
     stretch_weights: sp.csr_matrix = None
@@ -308,7 +309,7 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
     rest = np.zeros((int(tris.max()) + 1, 3))
     rest[tris.ravel()] = points[:corners]
     return bandlib.limb_bands(rest, tris, owner, piece, skeleton, joints,
-                              settings.joint_blend, settings.blend_map)
+                              settings.joint_blend, settings.blend_map, centroids)
 
 
 class _DriverTable:
@@ -342,7 +343,9 @@ class _DriverTable:
     def link_stretch(self, points, drivers, weights, joints, bend):
         """Band points whose driver's map is stretched by joint's bend (bands.bend_lever)."""
         on = bend[:, 0] != 0
-        if on.any():
+        if on.all():
+            self.stretch.append((points, drivers, weights, joints, bend))
+        elif on.any():
             self.stretch.append((points[on], drivers[on], weights[on], joints[on], bend[on]))
 
     def _stretch_terms(self, n_points, n_joints, driver_id):
@@ -368,9 +371,7 @@ class _DriverTable:
         values = np.empty((len(w), 4))  # w [h', h' l]
         values[:, 0] = w * bend[:, 0]
         values[:, 1:] = w[:, None] * (bend[:, :1] * bend[:, 1:])
-        weights = _term_rows(pts, back, values, n_points, len(pairs))
-        weights.eliminate_zeros()
-        return pairs, weights, limits
+        return pairs, _term_rows(pts, back, values, n_points, len(pairs)), limits
 
     def drivers(self, n_points, joints, samples, quantised):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
@@ -416,8 +417,9 @@ class _DriverTable:
 
 def _term_rows(rows, pairs, values, n_rows, n_pairs):
     """The (n_rows, 4 n_pairs) CSR matrix with values[e] (4 each) at row rows[e], columns
-    4 pairs[e] + 0..3, duplicates summed: the entries are put in order once, as (row, pair),
-    not 4 times as many (row, column) triplets (0.63 s -> 0.2 s at 150k vertices)."""
+    4 pairs[e] + 0..3, duplicates summed, each (row, pair)'s 4 values stored (Drivers'
+    stretch_weights): the entries are put in order once, as (row, pair), not 4 times as many
+    (row, column) triplets (0.63 s -> 0.2 s at 150k vertices)."""
     k = values.shape[1]
     # The position of each entry in CSR order, found by scipy's conversion itself (a linear
     # bucket sort by row): 1-based entry numbers as data, exact in float64.
@@ -493,7 +495,9 @@ def unique_rows(a, return_index=False):
         out = np.unique(a, axis=0, return_index=True, return_inverse=True)
         return out if return_index else (out[0], out[2])
     integer = np.issubdtype(a.dtype, np.integer) or a.dtype == bool
-    got = _hashed_rows(a) if not integer else None
+    got = _ranked_rows(a, table_only=True) if integer else None
+    if got is None:
+        got = _hashed_rows(a)
     if got is None:
         got = _ranked_rows(a)
     if got is None:  # too many combinations for one key: sort as bytes
@@ -530,20 +534,26 @@ def _unique_ints(values, return_index=False):
     return distinct + lo, first, inverse
 
 
-def _ranked_rows(a):
+def _ranked_rows(a, table_only=False):
     """(first, inverse) of unique_rows from one integer key of the columns' ranks (the rows'
-    lexicographic order), or None when the key would overflow."""
+    lexicographic order), or None when the key would overflow (or, table_only, when a
+    column's or the key's range is too large for a table: no sort at all)."""
     key = np.zeros(len(a), dtype=np.int64)
     span = 1
     for column in a.T:
         if np.issubdtype(column.dtype, np.integer) or column.dtype == bool:
-            values, rank = _unique_ints(column.astype(np.int64, copy=False))
+            column = column.astype(np.int64, copy=False)
+            if table_only and _small_range(column) is None:
+                return None
+            values, rank = _unique_ints(column)
         else:
             values, rank = np.unique(column, return_inverse=True)
         if span * len(values) >= 2**62:
             return None
         key = key * len(values) + rank.reshape(-1)
         span *= len(values)
+    if table_only and span >= 4 * len(a) + 1024:
+        return None
     _, first, inverse = _unique_ints(key, return_index=True)
     return first, inverse
 
@@ -553,8 +563,8 @@ _HASH_MULTIPLIER = np.uint64(0x9E3779B97F4A7C15)
 
 def _hashed_rows(a):
     """(first, inverse) of unique_rows from one sort of a 64-bit hash of each row's values
-    (-0.0 taken as 0.0), the distinct rows then ranked in lexicographic order; None when two
-    different rows share a hash (then the caller ranks columns)."""
+    (-0.0 taken as 0.0; integers up to 2^53), the distinct rows then ranked in lexicographic
+    order; None when two different rows share a hash (then the caller ranks columns)."""
     code = np.zeros(len(a), np.uint64)
     with np.errstate(over="ignore"):
         for column in np.asarray(a, np.float64).T:
