@@ -293,7 +293,8 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
         follow[bone_pins] = len(points) + np.arange(len(bone_pins))
         points = np.concatenate([points, mesh.vertices[bone_pins]])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
-                            piece=mesh.triangle_piece, corner_vertex=tris.ravel())
+                            piece=mesh.triangle_piece, corner_vertex=tris.ravel(),
+                            areas=area)
     return TargetPoints(drivers, points, follow, orphans)
 
 
@@ -529,7 +530,14 @@ class SimplexDeformer:
         terms = stretch.data.reshape(-1, 4)
         row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr) // 4)
         pair = stretch.indices[::4] // 4
-        terms *= (u[row] * self._stretch_axis[pair]).sum(axis=1)[:, None]
+        # Σ_c u_pc axis_ec, summed in order by coordinate over contiguous columns (3x
+        # faster than rows of u: 0.2 s at 150k vertices).
+        axis = np.ascontiguousarray(self._stretch_axis.T)
+        along = np.ascontiguousarray(points[:, 0]).take(row) * axis[0].take(pair)
+        for c in range(1, d):
+            along += np.ascontiguousarray(points[:, c]).take(row) * axis[c].take(pair)
+        along += axis[d].take(pair)  # u_pd = 1
+        terms *= along[:, None]
         return out, stretch
 
     # ---- per frame -------------------------------------------------------------------------

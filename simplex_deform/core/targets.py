@@ -142,9 +142,21 @@ class Drivers:
 
 
 def point_parameters(skeleton, points, bone):
-    """t in [0, 1] of each point projected on its bone's rest segment."""
-    rel = points - skeleton.heads[bone]
-    return np.clip((rel * skeleton.axes[bone]).sum(axis=1) / skeleton.lengths[bone], 0.0, 1.0)
+    """t in [0, 1] of each point projected on its bone's rest segment. (The dot product is
+    summed by coordinate over contiguous columns: the same sums, 2.5x faster than rows.)"""
+    heads, axes = skeleton.heads.T, skeleton.axes.T
+    along = _column(points, 0) - heads[0].take(bone)
+    along *= axes[0].take(bone)
+    for c in range(1, points.shape[1]):
+        part = _column(points, c) - heads[c].take(bone)
+        part *= axes[c].take(bone)
+        along += part
+    along /= skeleton.lengths.take(bone)
+    return np.clip(along, 0.0, 1.0, out=along)
+
+
+def _column(a, c):
+    return np.ascontiguousarray(a[:, c])
 
 
 def point_vertices(points, n_corner_points, corner_vertex=None):
@@ -183,12 +195,13 @@ def _row_ranks(rows):
 
 
 def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None,
-                  corner_vertex=None):
+                  corner_vertex=None, areas=None):
     """Drivers for faces (owner per face) and the weights of the given points (each belonging
     to face point_face[p]; the first 3 per face are its corners in face order, as the
     deformer builds them; further points, e.g. orphan vertices, follow their face's owner).
     piece (faces,) the connected piece of each face (None: one piece); corner_vertex
-    (3 faces,) the mesh vertex of each corner, if known (point_vertices)."""
+    (3 faces,) the mesh vertex of each corner and areas (faces,) the faces' areas, if known
+    (point_vertices, twist_shares)."""
     owner = np.asarray(owner, dtype=np.int64)
     m = len(owner)
     piece = np.zeros(m, dtype=np.int64) if piece is None else np.asarray(piece, np.int64)
@@ -208,27 +221,30 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
                             centroids, corner_vertex)
     in_band = np.zeros(len(points), bool)
     in_band[samples.point] = True
-    share, tail = twist_shares(skeleton, joints, owner, piece, settings, points, centroids)
+    share, tail = twist_shares(skeleton, joints, owner, piece, settings, points, centroids,
+                               areas)
     table = _DriverTable()
     out = np.nonzero(~in_band)[0]  # outside every band: the owner's map (maybe twisted)
     _plain_drivers(table, out, p_owner[out], np.where(twist[out], p_head[out], -1),
                    tail[point_face[out]], t[out], settings.levels, share)
     band = np.nonzero(in_band)[0]
+    quantised = settings.levels is not None and settings.blend_map != "bone"
     if len(band):
-        # The pivot of "bone": the point's projection on its owner's bone.
-        c = points[band]
-        b = np.maximum(p_owner[band], 0)
-        along = np.clip(((c - skeleton.heads[b]) * skeleton.axes[b]).sum(axis=1), 0.0,
-                        skeleton.lengths[b])
-        pivot = np.zeros((len(points), 3))
-        pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
+        pivot = None  # quantised steps do not turn about a pivot (chain_plan)
+        if not quantised:
+            # The pivot of "bone": the point's projection on its owner's bone.
+            c = points[band]
+            b = np.maximum(p_owner[band], 0)
+            along = np.clip(((c - skeleton.heads[b]) * skeleton.axes[b]).sum(axis=1), 0.0,
+                            skeleton.lengths[b])
+            pivot = np.zeros((len(points), 3))
+            pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
         _chain_drivers(table, band, samples, p_owner, twist, t, piece[point_face], joints,
                        skeleton, pivot, settings, share, owner, piece)
-    quantised = settings.levels is not None and settings.blend_map != "bone"
     return table.drivers(len(points), joints, samples, quantised)
 
 
-def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
+def twist_shares(skeleton, joints, owner, piece, settings, points, centroids, areas=None):
     """(J,) the share f_j of each joint's twist its parent takes, and (faces,) each face's
     tail joint, whose share its owner takes (-1: none) (DESIGN.md §1.2, twist). The twist
     turns in along the parent (τ = f_j t), then along the child (τ = f_j + (1 - f_j) t). Its
@@ -237,7 +253,8 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
     Measured, 180°: tube 0.068 against 0.137 on the child alone; RiggedSimple (thicker on the
     parent's side) 0.0125 against 0.0136, by lengths alone 0.020. Only where the parent is a
     limb segment (the joint its only one in every piece it spans): a branch (a palm, a
-    pelvis) takes none of its children's twists. None with the bone band."""
+    pelvis) takes none of its children's twists. None with the bone band. areas (faces,):
+    the faces' areas, if known (else from their corners, the first points)."""
     share, tail = np.zeros(joints.count), np.full(len(owner), -1, np.int64)
     if not settings.twist or settings.band != "limb" or not joints.count:
         return share, tail
@@ -253,7 +270,8 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids):
     np.logical_and.at(single, pairs[:, 1], count[inverse.reshape(-1)] == 1)
     # Σ A r² of each (piece, bone), r the distance of a face's centroid from its bone.
     m = len(owner)
-    area = triangle_areas(points, np.arange(3 * m).reshape(m, 3))  # corners come first
+    area = triangle_areas(points, np.arange(3 * m).reshape(m, 3)) if areas is None \
+        else areas  # corners come first
     b = np.maximum(owner, 0)
     along = point_parameters(skeleton, centroids, b)[:, None] * \
         (skeleton.tails[b] - skeleton.heads[b])
@@ -601,8 +619,8 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
     and the set of joints whose bands hold them, so each chain's structure is worked out once
     per group, not per point. Inside a group the fractions h are rounded (H_LEVELS) and the
     spread twist is sampled at `levels` values of t (piecewise-linear, as outside the bands),
-    and equal drivers are shared; with levels=None, or the "bone" map (a pivot per point),
-    every point is its own driver."""
+    and equal drivers are shared; with levels=None, or the "bone" map (a pivot per point,
+    p_pivot; None when quantised), every point is its own driver."""
     # Samples by point, then joint (one integer key: 3x faster than lexsort).
     order = np.argsort(samples.point * max(joints.count, 1) + samples.joint, kind="stable")
     s_point, s_joint = samples.point[order], samples.joint[order]
