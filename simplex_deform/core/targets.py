@@ -377,18 +377,24 @@ class _DriverTable:
         if not self.stretch:
             return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0)), limits
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
-        # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze).
-        lever = bend[:, 0] * np.sqrt(_sum_columns(bend[:, 1:] ** 2))
-        np.maximum.at(limits[:, 0], jnt, bend[:, 0])  # h' > 0 on every link (link_stretch)
+        # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze),
+        # and each link's 4 values w [h', h' l] (by column: contiguous, 3x faster).
+        slope = _column(bend, 0)
+        values = np.empty((len(w), 4))
+        values[:, 0] = w * slope
+        squared = None  # |l|²
+        for k in range(1, 4):
+            arm = _column(bend, k)
+            squared = arm * arm if squared is None else squared + arm * arm
+            values[:, k] = w * (slope * arm)
+        lever = slope * np.sqrt(squared)  # h' |l|
+        np.maximum.at(limits[:, 0], jnt, slope)  # h' > 0 on every link (link_stretch)
         np.maximum.at(limits[:, 1], jnt, lever)
         drv = driver_id[drv]
         # Pairs sorted by joint, then driver (the deformer's): one integer key per pair.
         span = int(drv.max()) + 1
         keys, back = _unique_ints(jnt * span + drv)
         pairs = np.stack([keys % span, keys // span], axis=1)
-        values = np.empty((len(w), 4))  # w [h', h' l]
-        values[:, 0] = w * bend[:, 0]
-        values[:, 1:] = w[:, None] * (bend[:, :1] * bend[:, 1:])
         return pairs, _term_rows(pts, back, values, n_points, len(pairs)), limits
 
     def drivers(self, n_points, joints, samples, quantised):
@@ -452,15 +458,6 @@ def _term_rows(rows, pairs, values, n_rows, n_pairs):
     cols = (k * order.indices.astype(index)[:, None] + np.arange(k, dtype=index)).ravel()
     return sp.csr_matrix((values[entry].ravel(), cols, k * order.indptr.astype(index)),
                          shape=(n_rows, k * n_pairs))
-
-
-def _sum_columns(a):
-    """a.sum(axis=1) of a few columns, the same sums in the same order, as column adds
-    (numpy's reduction over a short last axis is ~10x slower)."""
-    out = a[:, 0].copy()
-    for c in range(1, a.shape[1]):
-        out += a[:, c]
-    return out
 
 
 def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share):
