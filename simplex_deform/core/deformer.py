@@ -237,7 +237,9 @@ def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
         raise InvalidInputError(f"dim must be 2 or 3, got {dim}")
     if dim == 2 and not meshlib.is_planar_xy(rest):
         raise InvalidInputError("the 2D mode needs a mesh in its local XY plane (constant z)")
-    degenerate = meshlib.degenerate_triangles(rest, tris)
+    # Twice the areas, from the normals computed once (the areas of the kept triangles).
+    twice_area = np.linalg.norm(meshlib.triangle_normals(rest, tris), axis=1)
+    degenerate = meshlib.degenerate_triangles(rest, tris, twice_area)
     report.faces = n_faces
     report.skipped_triangles = int(degenerate.sum())
     tris, tri_face = tris[~degenerate], tri_face[~degenerate]
@@ -249,7 +251,9 @@ def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
         used = np.bincount(tri_owner[tri_owner >= 0], minlength=n_bones) > 0
         report.unused_bones = [int(b) for b in np.nonzero(~used)[0]]
     _, piece = meshlib.connected_components(n, tris)
-    return RestMesh(rest, tris, tri_face, tri_owner, piece, dim)
+    mesh = RestMesh(rest, tris, tri_face, tri_owner, piece, dim)
+    mesh._areas = 0.5 * twice_area[~degenerate]  # mesh.triangle_areas of the kept triangles
+    return mesh
 
 
 @dataclass
@@ -274,7 +278,8 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
     orphans = np.nonzero(~used)[0]
     # Each vertex follows the map of one simplex point: its corner in its largest incident
     # face, or (orphans) an extra point of the nearest face.
-    follow = _largest_incident_corner(n, tris, area)
+    largest = _largest_incident_corner(n, tris, area)
+    follow = largest.copy()
     point_face = np.repeat(np.arange(len(tris)), CORNERS)
     points = mesh.vertices[tris].reshape(-1, 3)
     if len(orphans):
@@ -289,21 +294,14 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
     if skeleton is not None and not settings.is_plain:
         bone_pins = np.union1d(bone_pins, anchors)
     if len(bone_pins):
-        point_face = np.concatenate([point_face, _largest_face(bone_pins, tris, area)])
+        # Their largest incident face.
+        point_face = np.concatenate([point_face, largest[bone_pins] // CORNERS])
         follow[bone_pins] = len(points) + np.arange(len(bone_pins))
         points = np.concatenate([points, mesh.vertices[bone_pins]])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
                             piece=mesh.triangle_piece, corner_vertex=tris.ravel(),
                             areas=area)
     return TargetPoints(drivers, points, follow, orphans)
-
-
-def _largest_face(vertices, tris, area):
-    """The largest incident face of each vertex (for the extra points of anchors)."""
-    best = np.full(int(tris.max()) + 1, -1, dtype=np.int64)
-    order = np.argsort(area)
-    best[tris[order].ravel()] = np.repeat(order, CORNERS)
-    return best[vertices]
 
 
 @dataclass

@@ -103,13 +103,15 @@ def triangle_areas(vertices, triangles):
     return 0.5 * np.linalg.norm(triangle_normals(vertices, triangles), axis=1)
 
 
-def degenerate_triangles(vertices, triangles):
-    """Boolean mask of zero-area (or needle) triangles, scale-free."""
+def degenerate_triangles(vertices, triangles, twice_area=None):
+    """Boolean mask of zero-area (or needle) triangles, scale-free. twice_area: the norms of
+    the triangles' normals (triangle_normals), if already computed."""
     u0, u1, u2 = (vertices[triangles[:, k]] for k in range(3))
     e0, e1, e2 = u1 - u0, u2 - u1, u0 - u2
     longest2 = np.maximum(np.maximum((e0**2).sum(axis=1), (e1**2).sum(axis=1)),
                           (e2**2).sum(axis=1))
-    twice_area = np.linalg.norm(np.cross(e0, e1), axis=1)
+    if twice_area is None:
+        twice_area = np.linalg.norm(np.cross(e0, e1), axis=1)
     return ~(twice_area > DEGENERATE_RATIO * longest2)
 
 
