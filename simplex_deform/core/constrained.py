@@ -33,10 +33,11 @@ class FixedSplit:
         return self.reduce_free(rhs[self.free], fixed_values)
 
     def reduce_free(self, free_rhs, fixed_values):
-        """reduce() given b_f, the right-hand sides' rows of the free unknowns only."""
-        if len(self.fixed):
-            return free_rhs - self.coupling @ fixed_values
-        return free_rhs
+        """reduce() given b_f, the right-hand sides' rows of the free unknowns only (as they
+        are where the fixed values are a sparse map without entries)."""
+        if not len(self.fixed) or (sp.issparse(fixed_values) and fixed_values.nnz == 0):
+            return free_rhs
+        return free_rhs - self.coupling @ fixed_values
 
     def solve_free(self, reduced):
         return self.factor.solve(reduced) if self.factor is not None else reduced[:0]

@@ -673,21 +673,24 @@ class StretchMap:
         linear = sp.csc_matrix(linear)
         linear.sum_duplicates()  # each column's rows sorted, once
         rows, pairs = linear.shape[0], linear.shape[1] // 4
-        col = np.repeat(np.arange(linear.shape[1]), np.diff(linear.indptr))
-        key = col // 4 * rows + linear.indices
-        # By (pair, row): a pair's 4 columns are 4 sorted runs, which a stable sort merges.
-        order = np.argsort(key, kind="stable")
-        ranked = key[order]
-        new = np.ones(len(key), bool)
-        new[1:] = ranked[1:] != ranked[:-1]
-        entry = np.cumsum(new) - 1
-        key = ranked[new]
-        self.values = np.zeros((len(key), 4))
-        self.values[entry, col[order] % 4] = linear.data[order]  # one value per (entry, term)
-        indptr = np.searchsorted(key // rows, np.arange(pairs + 1))
+        got = _same_rows_per_pair(linear)
+        if got is not None:  # each pair's 4 columns hold the same rows (the usual case)
+            self.values, row, indptr = got
+        else:
+            col = np.repeat(np.arange(linear.shape[1]), np.diff(linear.indptr))
+            key = col // 4 * rows + linear.indices
+            # By (pair, row): a pair's 4 columns are 4 sorted runs, which a stable sort merges.
+            order = np.argsort(key, kind="stable")
+            ranked = key[order]
+            new = np.ones(len(key), bool)
+            new[1:] = ranked[1:] != ranked[:-1]
+            entry = np.cumsum(new) - 1
+            key = ranked[new]
+            self.values = np.zeros((len(key), 4))
+            self.values[entry, col[order] % 4] = linear.data[order]  # one per (entry, term)
+            row, indptr = key % rows, np.searchsorted(key // rows, np.arange(pairs + 1))
         # CSC: joint j's entries are one run of the data (pairs sorted by joint).
-        self.matrix = sp.csc_matrix((np.zeros(len(key)), key % rows, indptr),
-                                    shape=(rows, pairs))
+        self.matrix = sp.csc_matrix((np.zeros(len(row)), row, indptr), shape=(rows, pairs))
         self.joint_start = self.matrix.indptr[np.searchsorted(pair_joint,
                                                                np.arange(n_joints + 1))]
 
@@ -708,6 +711,28 @@ class StretchMap:
         cols = (4 * pair[:, None] + np.arange(4)).ravel()
         return sp.csc_matrix((self.values.ravel(), (np.repeat(m.indices, 4), cols)),
                              shape=(m.shape[0], 4 * m.shape[1]))
+
+
+def _same_rows_per_pair(linear):
+    """StretchMap's (values (entries, 4), rows, indptr) read off a canonical CSC (rows, 4E)
+    whose 4 columns of each pair hold the same rows, without sorting; None otherwise."""
+    count = np.diff(linear.indptr).reshape(-1, 4)
+    if not (count == count[:, :1]).all():
+        return None
+    count = count[:, 0]
+    indptr = np.concatenate([[0], np.cumsum(count)])
+    # Entry r of pair e, term k, is at linear.indptr[4e] + k count_e + r.
+    first = np.repeat(linear.indptr[:-1:4] - indptr[:-1], count) + np.arange(indptr[-1])
+    step = np.repeat(count, count)
+    row = linear.indices[first]
+    values = np.empty((len(first), 4))
+    values[:, 0] = linear.data[first]
+    for k in range(1, 4):
+        at = first + k * step
+        if not np.array_equal(linear.indices[at], row):
+            return None
+        values[:, k] = linear.data[at]
+    return values, row, indptr
 
 
 def _best_time(run, repeats=TIMING_REPEATS):
