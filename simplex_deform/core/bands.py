@@ -128,10 +128,14 @@ class BandSamples:
     bend: np.ndarray = None  # (samples, 4): the face's dh/du and its lever m/w (bend_lever)
 
 
-def _face_groups(key, count):
-    """Faces of each key 0..count-1 (ascending within a group), from one stable sort: a loop
-    over joints then takes its faces without scanning every face again."""
-    order = np.argsort(key, kind="stable")
+def groups(key, count):
+    """Members of each group 0..count-1 of integer keys (ascending within a group; keys
+    outside 0..count-1 belong to none), from one stable sort: a radix sort where the keys fit
+    16 bits (6x faster than on int64). A loop over joints or groups then takes its members
+    without scanning every key again."""
+    key = np.asarray(key)
+    small = len(key) and -2**15 <= key.min() and key.max() < 2**15
+    order = np.argsort(key.astype(np.int16) if small else key, kind="stable")
     bounds = np.searchsorted(key[order], np.arange(count + 1))
     return [order[bounds[g]:bounds[g + 1]] for g in range(count)]
 
@@ -150,9 +154,8 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend
     component = None  # the graph's connected parts, when a limited distance needs them
     anc = ancestor_matrix(skeleton.parents)
     n_bones = len(skeleton.parents)
-    by_owner = _face_groups(np.where(owner >= 0, owner, n_bones), n_bones)
-    by_head = _face_groups(np.where(joints.head_joint >= 0, joints.head_joint, joints.count),
-                           joints.count)
+    by_owner = groups(owner, n_bones)
+    by_head = groups(joints.head_joint, joints.count)
     in_pieces = np.zeros(int(piece.max(initial=0)) + 1, bool)
     radius = np.zeros(joints.count)
     width = np.zeros(joints.count)

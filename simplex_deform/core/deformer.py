@@ -16,6 +16,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from . import mesh as meshlib
+from .bands import groups
 from .constrained import precompute
 from .errors import EmptyMeshError, InvalidInputError, OwnershipError, SingularSystemError
 from .skeleton import as_transforms, bone_depths
@@ -396,10 +397,9 @@ def _piece_anchors(mesh, area, pieces, skeleton):
     depth = bone_depths(skeleton.parents) if skeleton is not None else None
     anchors = []
     # Each piece's faces (ascending), from one sort, not a scan of every face per piece.
-    order = np.argsort(tri_piece, kind="stable")
-    ranked = tri_piece[order]
+    piece_faces = groups(tri_piece, int(tri_piece.max()) + 1)
     for p in pieces:
-        faces = order[np.searchsorted(ranked, p):np.searchsorted(ranked, p, side="right")]
+        faces = piece_faces[p]
         sel = faces[tri_owner[faces] >= 0]  # owned
         if depth is not None and len(sel):
             root_depth = depth[tri_owner[sel]].min()

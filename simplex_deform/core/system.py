@@ -67,7 +67,11 @@ def _corner_blocks(s, beta):
     G_i rows c < 2 hold R^-1[j, c] at corners j < 2 and -sum_j R^-1[j, c] at corner 2, H the
     centroid (1/3 per corner). Symmetric exactly (each product is formed in one order)."""
     coef = np.concatenate([s.edge_inverse, -s.edge_inverse.sum(axis=1, keepdims=True)], axis=1)
-    gram = np.einsum("ijc,ikc->ijk", coef, coef)
+    # gram[i, j, k] = sum_c coef[i, j, c] coef[i, k, c], c = 0 then 1 (as einsum sums, 2x
+    # faster on contiguous columns).
+    c0, c1 = np.ascontiguousarray(coef[:, :, 0]), np.ascontiguousarray(coef[:, :, 1])
+    gram = c0[:, :, None] * c0[:, None, :]
+    gram += c1[:, :, None] * c1[:, None, :]
     if beta > 0:
         gram = gram + beta / CORNERS**2
     return s.areas[:, None, None] * gram

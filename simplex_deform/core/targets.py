@@ -467,7 +467,7 @@ def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share)
     if len(pts) == 0:
         return
     keys, inverse = unique_rows(np.stack([owner, twist_joint, tail_joint], axis=1))
-    for (b, j, tj), sel in zip(keys, _groups(inverse, len(keys)), strict=True):
+    for (b, j, tj), sel in zip(keys, bandlib.groups(inverse, len(keys)), strict=True):
         tt = t[sel]
         sel = pts[sel]
         if b < 0 or (j < 0 and tj < 0):
@@ -603,13 +603,6 @@ def _hashed_rows(a):
     return first[order], rank[inverse]
 
 
-def _groups(inverse, count):
-    """Members of each group 0..count-1 of `inverse`, as index arrays (one stable sort)."""
-    order = np.argsort(inverse, kind="stable")
-    bounds = np.searchsorted(inverse[order], np.arange(count + 1))
-    return [order[bounds[g]:bounds[g + 1]] for g in range(count)]
-
-
 def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, skeleton,
                    p_pivot, settings, share, face_owner, face_piece):
     """Drivers for points inside bands (module docstring). Points are grouped by owner, piece
@@ -644,7 +637,7 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
         head_of[(int(pc), int(b))] = int(j)
     sig = np.concatenate([np.stack([p_owner[band], p_piece[band], twist[band]], 1), slots], 1)
     groups, inverse = unique_rows(sig)
-    members = _groups(inverse, len(groups))
+    members = bandlib.groups(inverse, len(groups))
     for g, row in enumerate(groups):  # per group of points sharing a chain, not per point
         o, pc, tw = int(row[0]), int(row[1]), bool(row[2])
         js = [int(x) for x in row[3:] if x >= 0]
@@ -685,13 +678,13 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
             base_twist = (1.0 - share[base_joint]) * (t[pts] - 1.0) if base_joint >= 0 \
                 else np.zeros(n)
         js_arr = np.array([j for j, *_ in plan], np.int64)
-        h = np.array([h for _, h, _, _, _ in plan]).T.reshape(n, -1)
-        hf = np.array([hf for _, _, hf, _, _ in plan]).T.reshape(n, -1)
+        hf = _stacked([hf for _, _, hf, _, _ in plan], n)
         if stretch:
             bend = np.stack([b for _, _, _, b, _ in plan], axis=1).reshape(n, -1, 4)
-        tau = np.array([tau for _, _, _, _, tau in plan]).T.reshape(n, -1)
+        tau = _stacked([tau for _, _, _, _, tau in plan], n)
         exact = settings.levels is None or settings.blend_map == "bone"
         if exact:
+            h = _stacked([h for _, h, _, _, _ in plan], n)
             ids = table.add(np.full(n, base), np.full(n, base_joint), base_twist,
                             (np.tile(js_arr, (n, 1)), h, tau, hf), p_pivot[pts])
             table.link(pts, ids, np.ones(n))
@@ -715,11 +708,12 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
             weight = [1.0 - frac, frac]
         else:
             sample, weight = [t_pt], [np.ones(n)]
-        js_share = share[js_arr][None, :]
         keep_b = 1.0 - share[base_joint] if base_joint >= 0 else 0.0
         for ts, ws in zip(sample, weight, strict=True):
-            tau_s = np.where(owner_step[None, :], js_share + (1.0 - js_share) * ts[:, None],
-                             np.where(tail_step[None, :], js_share * ts[:, None], tau))
+            tau_s = tau.copy()
+            for s in np.nonzero(along)[0]:
+                f = share[js_arr[s]]
+                tau_s[:, s] = f + (1.0 - f) * ts if owner_step[s] else f * ts
             bt = keep_b * (ts - 1.0) if base_joint >= 0 else np.zeros(n)
             # Quantised steps turn by the face's fraction hf alone (chain_plan): drivers
             # that differ only in the points' own h are one.
@@ -729,10 +723,17 @@ def _chain_drivers(table, band, samples, p_owner, twist, t, p_piece, joints, ske
             ids = table.add(np.full(k, base), np.full(k, base_joint), bt[first],
                             (np.tile(js_arr, (k, 1)), hf[first], tau_s[first], hf[first]))
             keep = ws > 0
-            linked = pts[keep], ids[back[keep]], ws[keep]
+            every = keep.all()
+            linked = (pts, ids[back], ws) if every else (pts[keep], ids[back[keep]], ws[keep])
             table.link(*linked)
             for s, j in enumerate(js_arr if stretch else ()):
-                table.link_stretch(*linked, np.full(len(linked[0]), j), bend[keep, s])
+                table.link_stretch(*linked, np.full(len(linked[0]), j),
+                                   bend[:, s] if every else bend[keep, s])
+
+
+def _stacked(columns, n):
+    """(n, len(columns)) from a list of (n,) arrays."""
+    return np.stack(columns, axis=1) if columns else np.zeros((n, 0))
 
 
 def joint_twists(skeleton, transforms, parent, child):
