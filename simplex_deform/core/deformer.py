@@ -638,17 +638,19 @@ class SimplexDeformer:
 
     def choose_path(self, path, phi_memory):
         """Prepare Φ when asked, or when it fits the memory budget and the measured bind cost
-        is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3)."""
+        is modest; then time one frame on each path and keep the faster (DESIGN.md §1.3).
+        Where Φ cannot be chosen (it does not fit, or the path is given), the solve path's
+        frame is timed once, for the report, not TIMING_REPEATS times."""
         report = self.report
         frame = (np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
                  np.zeros((len(self.drivers.stretch_joint), self.dim)),
                  np.zeros((len(self.drivers.joint_child), 4)))
-        solve_time = _best_time(lambda: self._positions(frame, "solve"))
+        choice = path == "auto" and self.phi_bytes() <= phi_memory
+        solve_time = _best_time(lambda: self._positions(frame, "solve"),
+                                TIMING_REPEATS if choice else 1)
         report.frame_seconds["solve"] = solve_time
         est_phi_bind = solve_time * self._theta_rows / self.dim
-        want_phi = path == "phi" or (
-            path == "auto" and self.phi_bytes() <= phi_memory and est_phi_bind <= PHI_BIND_BUDGET
-        )
+        want_phi = path == "phi" or (choice and est_phi_bind <= PHI_BIND_BUDGET)
         if want_phi:
             t0 = time.perf_counter()
             self.build_phi()
