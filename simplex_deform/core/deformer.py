@@ -511,12 +511,15 @@ class SimplexDeformer:
         weights = sp.csr_matrix(weights)
         weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
         row = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
-        u = np.empty((weights.shape[0], stride))
-        u[:, :d] = points[:, :d]
-        u[:, d] = 1.0
-        vals = (weights.data[:, None] * u[row]).ravel()
-        cols = (stride * weights.indices[:, None] + np.arange(stride)).ravel()
-        out = sp.csr_matrix((vals, cols, stride * weights.indptr),
+        # w_pk [u_p, 1], coordinate by coordinate from contiguous columns.
+        vals = np.empty((weights.nnz, stride))
+        for c in range(d):
+            vals[:, c] = weights.data * np.ascontiguousarray(points[:, c]).take(row)
+        vals[:, d] = weights.data  # w_pk * 1
+        index = np.int32 if stride * self._k_total < 2**31 and vals.size < 2**31 else np.int64
+        cols = (stride * weights.indices.astype(index)[:, None] +
+                np.arange(stride, dtype=index)).ravel()
+        out = sp.csr_matrix((vals.ravel(), cols, stride * weights.indptr.astype(index)),
                             shape=(len(points), stride * self._k_total))
         if not self.drivers.stretch_terms:
             return out, None
