@@ -15,7 +15,7 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
 # checks they agree): the command line refuses a value outside instead of clamping it.
 RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0),
-          "bend_stretch": (0.0, 1.0)}
+          "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0)}
 
 
 def in_range(name):
@@ -83,6 +83,9 @@ def parser():
     bind.add_argument("--bend-stretch", type=in_range("bend_stretch"),
                       help="--band limb: the share of a bent limb's stretch the band takes, "
                            "0 to 1 (default 0.8; 1 lands limb ends on their bones)")
+    bind.add_argument("--bend-volume", type=in_range("bend_volume"),
+                      help="--band limb: the share of the volume the bend stretch takes that "
+                           "the band gives back by widening the limb, 0 to 1 (default 1)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
     bake = commands.add_parser("bake", parents=[chatty],
@@ -145,7 +148,7 @@ def _bind_settings(args):
             "pin_target": upper(args.pin_target), "bone_mode": upper(args.bone_mode),
             "twist": args.twist, "joint_blend": args.joint_blend,
             "band": upper(args.band), "limb_blend": args.limb_blend,
-            "bend_stretch": args.bend_stretch,
+            "bend_stretch": args.bend_stretch, "bend_volume": args.bend_volume,
             "ownership": upper(args.ownership)}
 
 

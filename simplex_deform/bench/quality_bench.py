@@ -21,21 +21,23 @@ from ..core import metrics, shapes
 from ..core import skeleton as skel
 from ..core.mesh import triangulate_polygons
 from ..core.ownership import owners_from_weights
-from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND
+from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME, DEFAULT_JOINT_BLEND
 
 DEFAULTS = "SD defaults"
 BONE_BAND = "SD bone band"
 _LIMB = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
-             bend_stretch=DEFAULT_BEND_STRETCH, band="limb", blend_map="face")
+             bend_stretch=DEFAULT_BEND_STRETCH, bend_volume=DEFAULT_BEND_VOLUME, band="limb",
+             blend_map="face")
 SD_VARIANTS = {  # name: core.deformer.bind options
     # The extension's defaults: anchored, twist spreading, Joint Band Limb Radius: 2.5 radii,
-    # 0.8 of the bend stretch.
+    # 0.8 of the bend stretch, its volume given back (bend volume 1).
     DEFAULTS: _LIMB,
     # Joint Band Bone Length (the earlier default): 0.5 bone lengths, each point turning
     # about the joint.
     BONE_BAND: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
                     blend_map="joint"),
     "SD limb, no bend stretch": {**_LIMB, "bend_stretch": 0.0},
+    "SD limb, no bend volume": {**_LIMB, "bend_volume": 0.0},
     "SD limb, bend stretch 0.6": {**_LIMB, "bend_stretch": 0.6},
     "SD limb, bend stretch 1": {**_LIMB, "bend_stretch": 1.0},
     "SD limb band 2": {**_LIMB, "joint_blend": 2.0},

@@ -40,6 +40,7 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         col.prop(s, "joint_blend" if s.band == "BONE" else "limb_blend")
         if s.band == "LIMB":
             col.prop(s, "bend_stretch")
+            col.prop(s, "bend_volume")
         col.prop(s, "force_3d")
         col = layout.column(heading="Pins")
         col.prop_search(s, "pin_group", obj, "vertex_groups")

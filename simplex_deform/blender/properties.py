@@ -143,6 +143,13 @@ class SIMPLEX_PG_settings(PropertyGroup):
                     "lands on its bone: 1 lands it, 0 lets a wide band round the bend and carry "
                     "the end off the bone",
     )
+    bend_volume: FloatProperty(
+        update=_rebind,
+        name="Bend Volume", min=0.0, max=1.0, default=1.0, subtype="FACTOR",
+        description="Joint Band Limb Radius: how much of the volume the bend stretch takes "
+                    "(the band shortened along the limb) the band gives back by widening the "
+                    "limb there: 1 keeps it, 0 lets a bent limb thin at the joint",
+    )
     force_3d: BoolProperty(
         update=_rebind,
         name="Force 3D", default=False,

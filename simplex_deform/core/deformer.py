@@ -120,6 +120,7 @@ def bind(
     band="bone",
     blend_map="joint",
     bend_stretch=0.0,
+    bend_volume=0.0,
     levels=16,
     dim=None,
     path="auto",
@@ -141,7 +142,9 @@ def bind(
     result is only displayed in float32 (Blender's output attribute); the solve path is always
     float64. band / blend_map: the joint bands (targets.TargetSettings: 'bone', a fraction
     joint_blend of the bone length, each point turning about the joint; or 'limb', joint_blend
-    limb radii on the surface, one map per band face). A connected piece whose faces all belong
+    limb radii on the surface, one map per band face; bend_stretch, bend_volume: the limb band's
+    stretch along a bent limb and the share of the volume it takes given back by widening the
+    limb). A connected piece whose faces all belong
     to one bone (and holds no pin) moves
     exactly with that bone (DESIGN.md §1.5).
     """
@@ -151,7 +154,7 @@ def bind(
     _check_options(energy, beta, path, phi_dtype)
     settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), band=band,
                               blend_map=blend_map, bend_stretch=float(bend_stretch),
-                              levels=levels)
+                              bend_volume=float(bend_volume), levels=levels)
     mesh = _rest_mesh(vertices, faces, owner, skeleton, dim, report)
     pins, pin_drivers = _check_pins(pins, pin_drivers, len(mesh.vertices), external_drivers)
     if (mesh.owner < 0).all() and not (pin_drivers >= 0).any():

@@ -20,7 +20,8 @@ per distinct mesh vertex and chain).
 
 Per frame (DESIGN.md §1.3) each distinct base and step is evaluated once and the chains are
 products over a trie of their shared prefixes (ChainPlan); the bend stretch of a (driver D,
-joint j) pair needs only the vector M_D d_j and the joint's 4 coefficients (driver_transforms).
+joint j) pair needs only the vector M_D d_j and the joint's 4 coefficients (driver_transforms),
+and the bend volume's widening of the limb is part of each band step's map (_widenings).
 
 Twist spreading and joint blending act only where one connected piece of the mesh spans both
 bones of a joint (DESIGN.md §1.5). A piece owned by one bone gets that bone's plain map.
@@ -49,10 +50,11 @@ BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
 # The extension's defaults, chosen with `bench --quality` and the real-character tests (README,
 # "Defaults and why"): twist spreading on, the limb band 2.5 limb radii on each side of every
-# joint, 0.8 of the bend stretch.
+# joint, 0.8 of the bend stretch, the volume it takes given back.
 DEFAULT_TWIST = True
 DEFAULT_JOINT_BLEND = 2.5  # the limb band's half-width in radii
 DEFAULT_BEND_STRETCH = 0.8
+DEFAULT_BEND_VOLUME = 1.0
 LIMB_BLEND_MAX = 4.0  # joint_blend with band="limb": the half-width in local radii
 BONE_BLEND_MAX = 0.5  # band="bone" (legacy): a fraction of the bone length
 
@@ -75,6 +77,10 @@ class TargetSettings:
     # takes along the limb (the inside of a bend shortened, the outside lengthened) that makes
     # the band's shape end where the bones put it (_bend_parameters; README "Defaults and why").
     bend_stretch: float = 0.0
+    # Bend volume (with the bend stretch): the share γ, 0-1, of the volume the stretch takes
+    # from the band (its neutral axis shortened) given back by widening the limb's cross-
+    # section by σ^(-γ/2), σ the band's mean stretch along the limb there (_widenings).
+    bend_volume: float = 0.0
 
     def __post_init__(self):
         if self.blend_map not in BLEND_MAPS:
@@ -91,6 +97,8 @@ class TargetSettings:
             )
         if not np.isfinite(self.bend_stretch) or not 0.0 <= self.bend_stretch <= 1.0:
             raise InvalidInputError(f"bend_stretch must be in [0, 1], got {self.bend_stretch}")
+        if not np.isfinite(self.bend_volume) or not 0.0 <= self.bend_volume <= 1.0:
+            raise InvalidInputError(f"bend_volume must be in [0, 1], got {self.bend_volume}")
         if self.levels is not None and self.levels < 2:
             raise InvalidInputError(f"levels must be at least 2 or None, got {self.levels}")
 
@@ -329,7 +337,8 @@ class _DriverTable:
         h' and h'|l| of its band faces (_stretch_share)."""
         limits = np.zeros((n_joints, 2))
         if not self.stretch:
-            return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0)), limits
+            return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0)), limits, \
+                np.zeros((0, 2))
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
         # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze).
         lever = bend[:, 0] * np.sqrt((bend[:, 1:] ** 2).sum(axis=1))
@@ -348,7 +357,10 @@ class _DriverTable:
         vals = (w[:, None] * coef).ravel()
         weights = sp.csr_matrix((vals, (rows, cols)), shape=(n_points, 4 * len(pairs)))
         weights.eliminate_zeros()
-        return pairs, weights, limits
+        # Per pair: its points' weighted sum of h' and of weights (_power_slopes).
+        slope = np.stack([np.bincount(back, w * bend[:, 0], len(pairs)),
+                          np.bincount(back, w, len(pairs))], axis=1)
+        return pairs, weights, limits, slope
 
     def drivers(self, n_points, joints, samples, quantised):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
@@ -384,8 +396,12 @@ class _DriverTable:
              (np.concatenate(self.rows), driver_id[np.concatenate(self.cols)])),
             shape=(n_points, len(first)))
         weights.eliminate_zeros()
-        pairs, stretch_weights, limits = self._stretch_terms(n_points, joints.count, driver_id)
-        plan = dataclasses.replace(plan, chain_node=plan.chain_node[first])
+        pairs, stretch_weights, limits, slope = self._stretch_terms(n_points, joints.count,
+                                                                    driver_id)
+        plan = dataclasses.replace(
+            plan, chain_node=plan.chain_node[first],
+            power_slope=_power_slopes(plan, pairs, slope, [a[first] for a in packed],
+                                      pivot[first], quantised))
         return Drivers(base[first], base_joint[first], base_twist[first],
                        *(a[first] for a in packed), pivot[first], joints.parent,
                        joints.child, weights, samples.radius, samples.width,
@@ -585,6 +601,38 @@ def _chain_drivers(table, band, samples, p_owner, p_head, twist, t, p_piece, joi
                                    np.full(int(keep.sum()), j), bend[keep, s])
 
 
+def _power_slopes(plan, pairs, slope, steps, pivot, quantised):
+    """(G,) the mean h' of the band points each power of the plan turns (_widenings): over
+    the points of the (driver, joint) pairs whose driver takes the power at that joint,
+    `slope` the pairs' sums of w h' and of w; steps the drivers' (joint, h, τ, h_face)
+    arrays, keyed as chain_plan does. 0 where no band point takes it, and at h_face 0 or 1
+    (the joint's identity or whole map, also the step of points past the band; every step of
+    blend_map "bone", whose h_face places its pivot on one side)."""
+    out = np.zeros(len(plan.power_joint))
+    if not len(pairs) or not len(out):
+        return out
+    drv, jnt = pairs[:, 0], pairs[:, 1]
+    step_joint, step_h, _, step_hf = (a[drv] for a in steps)
+    at = step_joint == jnt[:, None]  # none: the step at h = 0 was dropped (an identity)
+    s = np.argmax(at, axis=1)
+    row = np.arange(len(drv))
+    hf = step_hf[row, s]
+    h = hf if quantised else step_h[row, s]
+    q = np.zeros((len(drv), 3)) if quantised else pivot[drv]
+    keys = np.concatenate([
+        np.column_stack([plan.power_joint, plan.power_h, plan.power_h_face, plan.power_pivot]),
+        np.column_stack([jnt, h, hf, q])])
+    _, inverse = unique_rows(keys)
+    index = np.full(int(inverse.max()) + 1, -1, np.int64)
+    index[inverse[:len(out)]] = np.arange(len(out))
+    power = index[inverse[len(out):]]
+    on = (power >= 0) & at.any(axis=1)
+    total = np.bincount(power[on], slope[on, 0], len(out))
+    weight = np.bincount(power[on], slope[on, 1], len(out))
+    inner = (plan.power_h_face > 0) & (plan.power_h_face < 1)
+    return np.where(inner, total / np.maximum(weight, 1e-300), 0.0)
+
+
 def joint_twists(skeleton, transforms, parent, child):
     """Twist angle of each joint's child about its rest axis relative to the joint's parent."""
     rot, _ = polar(transforms[:, :, :3])
@@ -627,6 +675,7 @@ class ChainPlan:
     level_parent: tuple  # per step s, the trie's new nodes: the prefix node they extend
     level_step: tuple  # and the step they apply (nodes 0..B-1 are the bases)
     chain_node: np.ndarray  # (K,) the node of each chain
+    power_slope: np.ndarray = None  # (G,) the mean h' of each power's band points (_widenings)
 
     @property
     def nodes(self):
@@ -676,7 +725,8 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     """For one pose: the (K, 3, 4) map of every driver chain (module docstring) and the bend
     stretch of the (driver D, joint j) pairs as (E, 3) vectors M_D d_j and (J, 4) coefficients
     c_j = (2αμ_j, −αΔ_j n_j) (_bend_parameters): the pair's 4 vector terms are c_jk M_D d_j
-    (_DriverTable._stretch_terms)."""
+    (_DriverTable._stretch_terms). With bend_volume the band steps also widen the limb
+    (_widenings)."""
     plan = drivers.plan
     bones = _affine(transforms[:, :, :3], transforms[:, :, 3])
     jp, jc = drivers.joint_parent, drivers.joint_child
@@ -691,13 +741,18 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     if tw.any():
         bj = plan.base_joint[tw]
         base[tw] = base[tw] @ _twist_about(skeleton, jc[bj], plan.base_twist[tw] * phi[bj])
+    coef = np.zeros((len(jc), 4))
     if len(jc) and (len(plan.step_power) or drivers.stretch_terms):
         # G_j = F_a^-1 F_c Tw_c(-φ): the joint's relative map without the child's own twist.
         g = np.linalg.inv(bones[jp]) @ bones[jc] @ _twist_about(skeleton, jc, -phi)
         g_rot, g_stretch = polar(g[:, :3, :3])
         g_quat = quat_from_matrix(g_rot)
+        if drivers.stretch_terms:
+            coef = _stretch_coefficients(settings, g_quat, drivers.stretch_limits)
     if len(plan.step_power):
-        steps = _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi)
+        widen = _widenings(skeleton, plan, settings, jp, jc, coef) \
+            if drivers.stretch_terms and settings.bend_volume > 0 else None
+        steps = _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi, widen)
         start = len(plan.base_owner)
         for parent, step in zip(plan.level_parent, plan.level_step, strict=True):
             np.matmul(np.take(nodes, parent, axis=0), np.take(steps, step, axis=0),
@@ -706,13 +761,14 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     chains = nodes[plan.chain_node, :3]
     if not drivers.stretch_terms:
         return chains, np.zeros((0, 3)), np.zeros((len(jc), 4))
-    return (chains, _stretched_axes(skeleton, drivers, chains),
-            _stretch_coefficients(settings, g_quat, drivers.stretch_limits))
+    return chains, _stretched_axes(skeleton, drivers, chains), coef
 
 
-def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi):
+def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi, widen=None):
     """(F, 4, 4) the map of each distinct step (ChainPlan): the joint's G_j raised to the
-    fraction h, then the child's spread twist Tw_c(τ φ_c)."""
+    fraction h, then the child's spread twist Tw_c(τ φ_c). widen: (G, 3, 3) and (G, 3), the
+    linear part w and fixed point J of each power's widening x + w (x − J) (_widenings),
+    applied before the power."""
     j, h, hf, q = plan.power_joint, plan.power_h, plan.power_h_face, plan.power_pivot
     joint = skeleton.heads[jc]
     moved = np.einsum("kij,kj->ki", g[:, :3, :3], joint) + g[:, :3, 3] - joint
@@ -724,7 +780,12 @@ def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi):
     # owner's bone, hf 0 or 1 (the bone's own side).
     lin_f = _fraction(g_quat[j], g_stretch[j], hf) if settings.blend_map == "bone" else lin
     placed = np.einsum("kij,kj->ki", lin_f, q - p) + p + hf[:, None] * moved[j]
-    step = _affine(lin, placed - np.einsum("kij,kj->ki", lin, q))[plan.step_power]
+    placed -= np.einsum("kij,kj->ki", lin, q)
+    if widen is not None:  # S ∘ W: L (x + w (x − J)) + t
+        lw = lin @ widen[0]
+        placed -= np.einsum("kij,kj->ki", lw, widen[1])
+        lin = lin + lw
+    step = _affine(lin, placed)[plan.step_power]
     turn = plan.step_twist >= 0
     if turn.any():
         jt = plan.twist_joint
@@ -795,6 +856,23 @@ def _stretch_coefficients(settings, g_quat, limits):
     angle, axis, mu = _bend_parameters(g_quat)
     share = _stretch_share(settings.bend_stretch, angle, mu, limits)
     return share[:, None] * np.concatenate([2.0 * mu[:, None], -angle[:, None] * axis], axis=1)
+
+
+def _widenings(skeleton, plan, settings, jp, jc, coef):
+    """(G, 3, 3), (G, 3): each power's widening x + q P_j (x − J_j) of the limb's cross-
+    section (P_j = I − d_j d_j^T, d_j the limb's rest direction, J_j the joint) by 1 + q =
+    σ^(-γ/2), γ = bend_volume, σ = 1 + 2αμ_j h' the band's stretch along the limb at the
+    power's points (c_j0 = 2αμ_j; h' their mean, _power_slopes). At γ = 1 the cross-section's
+    area grows by 1/σ as the band shortens by σ: its volume is kept (DESIGN.md §1.2). The
+    bending part (−αΔ n·l, odd across the limb) changes no volume and is not widened. Applied
+    right of the power (_step_factors; for a chain's last step in rest space, for an earlier
+    one in the frame its joint's parent side moves in): no term of θ, nothing per driver."""
+    j = plan.power_joint
+    sigma = np.maximum(1.0 + coef[j, 0] * plan.power_slope, SQUEEZE_FLOOR)
+    q = sigma ** (-0.5 * settings.bend_volume) - 1.0
+    d = bandlib.limb_direction(skeleton, jp, jc)[j]
+    w = q[:, None, None] * (np.eye(3) - d[:, :, None] * d[:, None, :])
+    return w, skeleton.heads[jc][j]
 
 
 def _fraction(quat, stretch, h):

@@ -58,7 +58,7 @@ def test_panel_draws_every_setting_and_button(empty_scene, mode):
     panel.draw(fake, bpy.context)
     shown = {name for kind, name in log if kind in ("prop", "prop_search")}
     assert {"armature", "energy", "beta", "bone_mode", "twist", "band", "limb_blend",
-            "bend_stretch", "force_3d",
+            "bend_stretch", "bend_volume", "force_3d",
             "pin_group", "pin_target", "pin_object", "delta", "group", "object"} <= shown
     buttons = {name for kind, name in log if kind == "operator"}
     assert {"simplex_deform.bind", "simplex_deform.unbind", "simplex_deform.segment",

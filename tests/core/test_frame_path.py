@@ -16,8 +16,36 @@ from helpers import joint_rotation
 DEFAULTS = dict(twist=True, joint_blend=2.5, band="limb", blend_map="face", bend_stretch=0.8)
 
 
-def _driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings):
-    """Driver k's (4, 4) map: its base, then each step G_j^h Tw_c(τ φ) in turn."""
+def _slopes(dr, quantised):
+    """{(joint, h, h_face, pivot): the mean h' of the band points whose driver takes that step},
+    pair by pair (targets._power_slopes)."""
+    sw, pw = dr.stretch_weights.tocsc(), dr.point_weights.tocsc()
+    sums = {}
+    for e, (k, j) in enumerate(zip(dr.stretch_source, dr.stretch_joint, strict=True)):
+        col = sw[:, 4 * e].toarray().ravel()
+        pts = np.nonzero(col)[0]
+        if j not in dr.step_joint[k]:
+            continue  # its step at h = 0, an identity, was dropped
+        s = list(dr.step_joint[k]).index(j)
+        h, hf = dr.step_h[k, s], dr.step_h_face[k, s]
+        key = (j, hf, hf, 0.0, 0.0, 0.0) if quantised else (j, h, hf, *dr.pivot[k])
+        total = sums.setdefault(key, [0.0, 0.0])
+        total[0] += col[pts].sum()
+        total[1] += pw[:, k].toarray().ravel()[pts].sum()
+    return {key: a / b for key, (a, b) in sums.items()}
+
+
+def _widening(sk, dr, j, slope, coef, settings):
+    """(4, 4) the rest-space map x + q (I − d d^T)(x − J) of joint j (targets._widenings)."""
+    d = bandlib.limb_direction(sk, dr.joint_parent[[j]], dr.joint_child[[j]])[0]
+    q = max(1.0 + coef[j, 0] * slope, tg.SQUEEZE_FLOOR) ** (-0.5 * settings.bend_volume) - 1.0
+    w = q * (np.eye(3) - np.outer(d, d))
+    return tg._affine(np.eye(3) + w, -w @ sk.heads[dr.joint_child[j]])
+
+
+def _driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings, slopes=None, coef=None):
+    """Driver k's (4, 4) map: its base, then each step G_j^h W_j Tw_c(τ φ) in turn (W_j the
+    widening of the bend volume, where the step takes band points strictly inside)."""
     jc = dr.joint_child
     a = bones[dr.owner[k]].copy() if dr.owner[k] >= 0 else np.eye(4)
     if dr.base_joint[k] >= 0:
@@ -39,6 +67,9 @@ def _driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings):
                 if settings.blend_map == "bone" else lin
             placed = lin_f @ (q - p) + p + hf * moved - lin @ q
         step = tg._affine(lin, placed)
+        key = (j, hf, hf, 0.0, 0.0, 0.0) if quantised else (j, h, hf, *dr.pivot[k])
+        if slopes is not None and 0 < hf < 1 and key in slopes:
+            step = step @ _widening(sk, dr, j, slopes[key], coef, settings)
         if tau != 0:
             step = step @ tg._twist_about(sk, jc[[j]], [tau * phi[j]])[0]
         a = a @ step
@@ -55,8 +86,15 @@ def _reference_points(d, transforms):
     g = np.linalg.inv(bones[jp]) @ bones[jc] @ tg._twist_about(sk, jc, -phi)
     rot, stretch = polar(g[:, :3, :3])
     quat = quat_from_matrix(rot)
-    maps = np.array([_driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings)
-                     for k in range(dr.count)])
+    slopes = coef = None
+    if dr.stretch_terms:
+        angle, axis, mu = tg._bend_parameters(quat)
+        alpha = tg._stretch_share(settings.bend_stretch, angle, mu, dr.stretch_limits)[:, None]
+        coef = np.concatenate([2 * alpha * mu[:, None], -alpha * angle[:, None] * axis], 1)
+        if settings.bend_volume > 0:
+            slopes = _slopes(dr, settings.levels is not None and settings.blend_map != "bone")
+    maps = np.array([_driver_map(sk, bones, dr, k, g, quat, stretch, phi, settings, slopes,
+                                 coef) for k in range(dr.count)])
     u = d.rest[d.triangles].reshape(-1, 3)
     n = len(u)
     w = dr.point_weights[:n].tocoo()
@@ -64,9 +102,6 @@ def _reference_points(d, transforms):
     np.add.at(out, w.row, w.data[:, None] * (np.einsum("kij,kj->ki", maps[w.col, :3, :3],
                                                        u[w.row]) + maps[w.col, :3, 3]))
     if dr.stretch_terms:
-        angle, axis, mu = tg._bend_parameters(quat)
-        alpha = tg._stretch_share(settings.bend_stretch, angle, mu, dr.stretch_limits)[:, None]
-        coef = np.concatenate([2 * alpha * mu[:, None], -alpha * angle[:, None] * axis], 1)
         s = dr.stretch_weights[:n].tocoo()
         e, kk = s.col // 4, s.col % 4
         j = dr.stretch_joint[e]
@@ -81,6 +116,8 @@ CASES = {
     "defaults": DEFAULTS,
     "exact levels": {**DEFAULTS, "levels": None},
     "bone map": {**DEFAULTS, "blend_map": "bone"},
+    "bend volume": {**DEFAULTS, "bend_volume": 1.0},
+    "bend volume, exact levels": {**DEFAULTS, "bend_volume": 1.0, "levels": None},
     "bone band": dict(twist=True, joint_blend=0.3, band="bone", blend_map="joint"),
 }
 

@@ -7,13 +7,20 @@ import pytest
 
 from simplex_deform.core import metrics, shapes
 from simplex_deform.core.deformer import bind
+from simplex_deform.core.errors import InvalidInputError
 from simplex_deform.core.skeleton import Skeleton
-from simplex_deform.core.targets import DEFAULT_BEND_STRETCH, DEFAULT_JOINT_BLEND, DEFAULT_TWIST
+from simplex_deform.core.targets import (
+    DEFAULT_BEND_STRETCH,
+    DEFAULT_BEND_VOLUME,
+    DEFAULT_JOINT_BLEND,
+    DEFAULT_TWIST,
+)
 
 from helpers import joint_rotation
 
 DEFAULTS = dict(twist=DEFAULT_TWIST, joint_blend=DEFAULT_JOINT_BLEND, band="limb",
-                blend_map="face", bend_stretch=DEFAULT_BEND_STRETCH)
+                blend_map="face", bend_stretch=DEFAULT_BEND_STRETCH,
+                bend_volume=DEFAULT_BEND_VOLUME)
 X = (1.0, 0.0, 0.0)
 
 
@@ -127,6 +134,30 @@ def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees):
         off[stretch] = np.linalg.norm(d.deform(transforms)[end] - placed, axis=1).mean()
     assert off[0.0] > 0.1  # without it the end lands 5-12% of the tube's length off
     assert off[1.0] < 0.2 * off[0.0], off
+
+
+@pytest.mark.parametrize("degrees", [60.0, 90.0])
+def test_the_bend_volume_gives_back_the_volume_the_stretch_takes(degrees):
+    """The stretch shortens the band along the limb; the bend volume widens its cross-section
+    by 1/sqrt of that (targets._widenings), so the tube keeps its volume (without it: 0.95 at
+    60°, 0.89 at 90°), and its end lands where the stretch put it, at no extra θ term."""
+    v, t = shapes.tube(rings=40, sides=16, radius=0.25, length=2.0)
+    sk = shapes.chain_skeleton(2, 2.0)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    transforms = joint_rotation(2, 1, X, degrees, sk.heads[1])
+    end = v[:, 2] > 1.8
+    out = {}
+    for share in (0.0, 1.0):
+        d = bind(v, t, owner, sk, **{**DEFAULTS, "bend_volume": share})
+        out[share] = d.deform(transforms), d.drivers.count, d.drivers.stretch_terms
+    volume = {k: metrics.volume_ratio(v, x, t) for k, (x, *_) in out.items()}
+    assert volume[0.0] < 0.96 and abs(volume[1.0] - 1.0) < 0.025, volume
+    assert metrics.fold_overs(v, out[1.0][0], t) == 0
+    moved = out[1.0][0][end].mean(axis=0) - out[0.0][0][end].mean(axis=0)
+    assert np.linalg.norm(moved) < 0.005  # 0.25% of its length: the end stays where it was
+    assert out[1.0][1:] == out[0.0][1:]  # the same drivers and stretch terms
+    with pytest.raises(InvalidInputError, match="bend_volume"):
+        bind(v, t, owner, sk, **{**DEFAULTS, "bend_volume": 1.5})
 
 
 def test_a_bend_too_strong_for_its_band_is_squeezed_no_further_than_the_floor(monkeypatch):
