@@ -682,8 +682,9 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     jp, jc = drivers.joint_parent, drivers.joint_child
     twist = settings.twist and not settings.is_plain and len(jc)
     phi = joint_twists(skeleton, transforms, jp, jc) if twist else np.zeros(len(jc))
-    nodes = np.empty((plan.nodes, 4, 4))
-    base = nodes[:len(plan.base_owner)]
+    # The trie's nodes as (3, 4, nodes): products of affine maps over the last axis are a few
+    # vectorised multiply-adds there, about 3x cheaper than np.matmul on stacks of 4x4.
+    base = np.empty((len(plan.base_owner), 4, 4))
     base[:] = np.eye(4)
     owned = plan.base_owner >= 0
     base[owned] = bones[plan.base_owner[owned]]
@@ -691,6 +692,8 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     if tw.any():
         bj = plan.base_joint[tw]
         base[tw] = base[tw] @ _twist_about(skeleton, jc[bj], plan.base_twist[tw] * phi[bj])
+    nodes = np.empty((3, 4, plan.nodes))
+    nodes[:, :, :len(base)] = base[:, :3].transpose(1, 2, 0)
     if len(jc) and (len(plan.step_power) or drivers.stretch_terms):
         # G_j = F_a^-1 F_c Tw_c(-φ): the joint's relative map without the child's own twist.
         g = np.linalg.inv(bones[jp]) @ bones[jc] @ _twist_about(skeleton, jc, -phi)
@@ -700,19 +703,28 @@ def driver_transforms(skeleton, transforms, drivers, settings):
         steps = _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi)
         start = len(plan.base_owner)
         for parent, step in zip(plan.level_parent, plan.level_step, strict=True):
-            np.matmul(np.take(nodes, parent, axis=0), np.take(steps, step, axis=0),
-                      out=nodes[start:start + len(parent)])
+            _compose(np.take(nodes, parent, axis=2), np.take(steps, step, axis=2),
+                     nodes[:, :, start:start + len(parent)])
             start += len(parent)
-    chains = nodes[plan.chain_node, :3]
+    chains = np.take(nodes, plan.chain_node, axis=2)  # (3, 4, K)
     if not drivers.stretch_terms:
-        return chains, np.zeros((0, 3)), np.zeros((len(jc), 4))
-    return (chains, _stretched_axes(skeleton, drivers, chains),
+        return chains.transpose(2, 0, 1), np.zeros((0, 3)), np.zeros((len(jc), 4))
+    return (chains.transpose(2, 0, 1), _stretched_axes(skeleton, drivers, chains),
             _stretch_coefficients(settings, g_quat, drivers.stretch_limits))
 
 
+def _compose(a, b, out):
+    """out = a ∘ b for affine maps held as (3, 4, k): the rows of a's linear part times b,
+    plus a's translation."""
+    np.multiply(a[:, 0, None], b[None, 0], out=out)
+    out += a[:, 1, None] * b[None, 1]
+    out += a[:, 2, None] * b[None, 2]
+    out[:, 3] += a[:, 3]
+
+
 def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi):
-    """(F, 4, 4) the map of each distinct step (ChainPlan): the joint's G_j raised to the
-    fraction h, then the child's spread twist Tw_c(τ φ_c)."""
+    """(3, 4, F) the map of each distinct step (ChainPlan; the layout of _compose): the joint's
+    G_j raised to the fraction h, then the child's spread twist Tw_c(τ φ_c)."""
     j, h, hf, q = plan.power_joint, plan.power_h, plan.power_h_face, plan.power_pivot
     joint = skeleton.heads[jc]
     moved = np.einsum("kij,kj->ki", g[:, :3, :3], joint) + g[:, :3, 3] - joint
@@ -724,12 +736,18 @@ def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi):
     # owner's bone, hf 0 or 1 (the bone's own side).
     lin_f = _fraction(g_quat[j], g_stretch[j], hf) if settings.blend_map == "bone" else lin
     placed = np.einsum("kij,kj->ki", lin_f, q - p) + p + hf[:, None] * moved[j]
-    step = _affine(lin, placed - np.einsum("kij,kj->ki", lin, q))[plan.step_power]
-    turn = plan.step_twist >= 0
-    if turn.any():
+    power = np.empty((3, 4, len(j)))
+    power[:, :3] = lin.transpose(1, 2, 0)
+    power[:, 3] = (placed - np.einsum("kij,kj->ki", lin, q)).T
+    step = np.take(power, plan.step_power, axis=2)
+    turn = np.nonzero(plan.step_twist >= 0)[0]
+    if len(turn):
         jt = plan.twist_joint
-        twist = _twist_about(skeleton, jc[jt], plan.twist_tau * phi[jt])
-        step[turn] = step[turn] @ twist[plan.step_twist[turn]]
+        twist = _twist_about(skeleton, jc[jt], plan.twist_tau * phi[jt])[:, :3]
+        twist = np.take(twist.transpose(1, 2, 0), plan.step_twist[turn], axis=2)
+        turned = np.empty((3, 4, len(turn)))
+        _compose(step[:, :, turn], twist, turned)
+        step[:, :, turn] = turned
     return step
 
 
@@ -762,17 +780,12 @@ def stretch_axes(skeleton, drivers):
 
 
 def _stretched_axes(skeleton, drivers, chains):
-    """(E, 3) M_D d_j of each (driver D, joint j) pair, d_j the limb's rest direction."""
-    d = np.zeros((len(drivers.joint_child), 4))  # (d_j, 0): M_D d_j = [M_D, T_D] (d_j, 0)
-    d[:, :3] = bandlib.limb_direction(skeleton, drivers.joint_parent, drivers.joint_child)
-    out = np.empty((len(drivers.stretch_joint), 3))
-    # Pairs are sorted by joint (_DriverTable._stretch_terms): one matrix-vector product each.
-    start = np.searchsorted(drivers.stretch_joint, np.arange(len(d) + 1))
-    for j in np.nonzero(np.diff(start))[0]:
-        run = slice(start[j], start[j + 1])
-        maps = np.take(chains, drivers.stretch_source[run], axis=0)
-        out[run] = (maps.reshape(-1, 4) @ d[j]).reshape(-1, 3)
-    return out
+    """(E, 3) M_D d_j of each (driver D, joint j) pair, d_j the limb's rest direction; chains
+    the drivers' maps as (3, 4, K)."""
+    d = bandlib.limb_direction(skeleton, drivers.joint_parent, drivers.joint_child)
+    d = d[drivers.stretch_joint].T  # (3, E)
+    maps = np.take(chains[:, :3], drivers.stretch_source, axis=2)  # (3, 3, E) linear parts
+    return (maps[:, 0] * d[0] + maps[:, 1] * d[1] + maps[:, 2] * d[2]).T
 
 
 SQUEEZE_FLOOR = 0.3
