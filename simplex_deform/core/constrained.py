@@ -30,10 +30,14 @@ class FixedSplit:
 
     def reduce(self, rhs, fixed_values):
         """b_f - K_fc x_c, for (n, k) right-hand sides and (c, k) fixed values (or maps)."""
-        out = rhs[self.free]
-        if len(self.fixed):
-            out = out - self.coupling @ fixed_values
-        return out
+        return self.reduce_free(rhs[self.free], fixed_values)
+
+    def reduce_free(self, free_rhs, fixed_values):
+        """reduce() given b_f, the right-hand sides' rows of the free unknowns only (as they
+        are where the fixed values are a sparse map without entries)."""
+        if not len(self.fixed) or (sp.issparse(fixed_values) and fixed_values.nnz == 0):
+            return free_rhs
+        return free_rhs - self.coupling @ fixed_values
 
     def solve_free(self, reduced):
         return self.factor.solve(reduced) if self.factor is not None else reduced[:0]

@@ -25,6 +25,7 @@ from .targets import TargetSettings, build_drivers, driver_transforms, stretch_a
 ENERGIES = ("anchor", "beta")
 PATHS = ("auto", "solve", "phi")
 PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
+NOT_FIXED = -2  # _constraints: the vertex is a free unknown
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
 TIMING_REPEATS = 3
 PHI_BLOCK_COLUMNS = 16  # Φ is solved this many columns at a time (build_phi)
@@ -103,6 +104,13 @@ class RestMesh:
             self._areas = meshlib.triangle_areas(self.vertices, self.triangles)
         return self._areas
 
+    @property
+    def centroids(self):
+        """(m, 3) rest triangle centroids, computed once per bind."""
+        if getattr(self, "_centroids", None) is None:
+            self._centroids = self.vertices[self.triangles].mean(axis=1)
+        return self._centroids
+
 
 def bind(
     vertices,
@@ -176,12 +184,12 @@ def bind(
     say(0.2, "assembly")
     beta_eff = float(beta) / meshlib.bounding_diagonal(mesh.vertices) ** 2 \
         if energy == "beta" else 0.0
-    system = assemble(build_simplices(mesh.vertices, mesh.triangles, mesh.dim),
+    system = assemble(build_simplices(mesh.vertices, mesh.triangles, mesh.dim, mesh.areas),
                       len(mesh.vertices), beta_eff)
     report.timings.assembly = time.perf_counter() - t0
     say(0.3, "factorisation")
     t0 = time.perf_counter()
-    fixed = np.array(sorted(constrained), dtype=np.int64)
+    fixed = np.flatnonzero(constrained != NOT_FIXED)
     split = precompute(system.matrix, fixed, solver)
     report.timings.factorisation = time.perf_counter() - t0
     report.system_nnz = int(split.free_matrix.nnz)
@@ -189,7 +197,7 @@ def bind(
         report.factor_nnz = split.factor.factor_nnz
         report.backend = split.factor.backend
     t0 = time.perf_counter()
-    fixed_driver = np.array([constrained[int(v)] for v in split.fixed], dtype=np.int64)
+    fixed_driver = constrained[split.fixed]
     deformer = SimplexDeformer(mesh, skeleton, settings, targets, int(external_drivers),
                                system, split, fixed_driver, report)
     report.timings.elimination = time.perf_counter() - t0
@@ -232,7 +240,9 @@ def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
         raise InvalidInputError(f"dim must be 2 or 3, got {dim}")
     if dim == 2 and not meshlib.is_planar_xy(rest):
         raise InvalidInputError("the 2D mode needs a mesh in its local XY plane (constant z)")
-    degenerate = meshlib.degenerate_triangles(rest, tris)
+    # Twice the areas, from the normals computed once (the areas of the kept triangles).
+    twice_area = np.linalg.norm(meshlib.triangle_normals(rest, tris), axis=1)
+    degenerate = meshlib.degenerate_triangles(rest, tris, twice_area)
     report.faces = n_faces
     report.skipped_triangles = int(degenerate.sum())
     tris, tri_face = tris[~degenerate], tri_face[~degenerate]
@@ -244,7 +254,9 @@ def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
         used = np.bincount(tri_owner[tri_owner >= 0], minlength=n_bones) > 0
         report.unused_bones = [int(b) for b in np.nonzero(~used)[0]]
     _, piece = meshlib.connected_components(n, tris)
-    return RestMesh(rest, tris, tri_face, tri_owner, piece, dim)
+    mesh = RestMesh(rest, tris, tri_face, tri_owner, piece, dim)
+    mesh._areas = 0.5 * twice_area[~degenerate]  # mesh.triangle_areas of the kept triangles
+    return mesh
 
 
 @dataclass
@@ -263,13 +275,14 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
     bone, and a piece's anchor, follow their owner's own map (never a joint band's blend)."""
     n, tris = len(mesh.vertices), mesh.triangles
     area = mesh.areas
-    centroids = mesh.vertices[tris].mean(axis=1)
+    centroids = mesh.centroids
     used = np.zeros(n, bool)
     used[tris.ravel()] = True
     orphans = np.nonzero(~used)[0]
     # Each vertex follows the map of one simplex point: its corner in its largest incident
     # face, or (orphans) an extra point of the nearest face.
-    follow = _largest_incident_corner(n, tris, area)
+    largest = _largest_incident_corner(n, tris, area)
+    follow = largest.copy()
     point_face = np.repeat(np.arange(len(tris)), CORNERS)
     points = mesh.vertices[tris].reshape(-1, 3)
     if len(orphans):
@@ -284,20 +297,14 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
     if skeleton is not None and not settings.is_plain:
         bone_pins = np.union1d(bone_pins, anchors)
     if len(bone_pins):
-        point_face = np.concatenate([point_face, _largest_face(bone_pins, tris, area)])
+        # Their largest incident face.
+        point_face = np.concatenate([point_face, largest[bone_pins] // CORNERS])
         follow[bone_pins] = len(points) + np.arange(len(bone_pins))
         points = np.concatenate([points, mesh.vertices[bone_pins]])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
-                            piece=mesh.triangle_piece)
+                            piece=mesh.triangle_piece, corner_vertex=tris.ravel(),
+                            areas=area)
     return TargetPoints(drivers, points, follow, orphans)
-
-
-def _largest_face(vertices, tris, area):
-    """The largest incident face of each vertex (for the extra points of anchors)."""
-    best = np.full(int(tris.max()) + 1, -1, dtype=np.int64)
-    order = np.argsort(area)
-    best[tris[order].ravel()] = np.repeat(order, CORNERS)
-    return best[vertices]
 
 
 @dataclass
@@ -325,21 +332,19 @@ def _piece_roles(mesh, pins):
 
 
 def _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta, report):
-    """Constrained vertex -> driver (PIN_FOLLOWS_BONE or an external driver): pins, orphan
-    vertices, every vertex of a rigid piece, and the anchors of the free pieces (anchored
-    energy)."""
-    constrained = {int(v): int(d) for v, d in zip(pins, pin_drivers, strict=True)}
-    for v in targets.orphans:
-        constrained.setdefault(int(v), PIN_FOLLOWS_BONE)
+    """(n,) the driver of each constrained vertex (PIN_FOLLOWS_BONE or an external driver),
+    NOT_FIXED elsewhere: pins, orphan vertices, every vertex of a rigid piece, and the
+    anchors of the free pieces (anchored energy)."""
+    constrained = np.full(len(mesh.vertices), NOT_FIXED, dtype=np.int64)
+    constrained[targets.orphans] = PIN_FOLLOWS_BONE
+    constrained[pins] = pin_drivers  # a pinned orphan keeps its pin's driver
     rigid_vertex = pieces.rigid[mesh.piece]
-    for v in np.nonzero(rigid_vertex)[0]:
-        constrained[int(v)] = PIN_FOLLOWS_BONE
+    constrained[rigid_vertex] = PIN_FOLLOWS_BONE
     mesh.rigid_bone = np.where(rigid_vertex, pieces.bone[mesh.piece], -1)
     report.pieces = pieces.count
     report.rigid_pieces = int(pieces.rigid.sum())
     if pieces.free and energy == "anchor":
-        for v in anchors:
-            constrained[int(v)] = PIN_FOLLOWS_BONE
+        constrained[anchors] = PIN_FOLLOWS_BONE
         report.anchors = [int(v) for v in anchors]
     elif pieces.free and beta == 0:
         raise SingularSystemError(
@@ -389,20 +394,26 @@ def _piece_anchors(mesh, area, pieces, skeleton):
     limb radii wide covered a short cylinder's whole base bone and, anchored at its middle,
     the base moved 0.8% of the size), the one nearest their area centroid."""
     rest, tris, tri_owner = mesh.vertices, mesh.triangles, mesh.owner
-    centroids = rest[tris].mean(axis=1)
+    centroids = mesh.centroids
     tri_piece = mesh.triangle_piece
     depth = bone_depths(skeleton.parents) if skeleton is not None else None
     anchors = []
+    # Each piece's faces (ascending), from one sort, not a scan of every face per piece.
+    order = np.argsort(tri_piece, kind="stable")
+    ranked = tri_piece[order]
     for p in pieces:
-        sel = tri_piece == p
-        owned = sel & (tri_owner >= 0)
-        if depth is not None and owned.any():
-            root_depth = depth[tri_owner[owned]].min()
-            roots = np.unique(tri_owner[owned][depth[tri_owner[owned]] == root_depth])
-            sel = owned & np.isin(tri_owner, roots)
+        faces = order[np.searchsorted(ranked, p):np.searchsorted(ranked, p, side="right")]
+        sel = faces[tri_owner[faces] >= 0]  # owned
+        if depth is not None and len(sel):
+            root_depth = depth[tri_owner[sel]].min()
+            roots = np.unique(tri_owner[sel][depth[tri_owner[sel]] == root_depth])
+            sel = sel[np.isin(tri_owner[sel], roots)]
+        else:
+            sel = faces
+        rest_of_piece = np.setdiff1d(faces, sel, assume_unique=True)
         c = (centroids[sel] * area[sel, None]).sum(axis=0) / area[sel].sum()
         verts = np.unique(tris[sel])
-        others = np.unique(tri_owner[(tri_piece == p) & (tri_owner >= 0) & ~sel])
+        others = np.unique(tri_owner[rest_of_piece][tri_owner[rest_of_piece] >= 0])
         if len(others):
             joint = np.linalg.norm(rest[verts][:, None] - skeleton.heads[others][None], axis=2)
             clear = joint.min(axis=1)
@@ -439,10 +450,12 @@ class SimplexDeformer:
         if self.drivers.stretch_terms:
             d, offset = stretch_axes(skeleton, self.drivers)
             self._stretch_axis = np.concatenate([d[:, :self.dim], -offset[:, None]], axis=1)
-        # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ.
-        point_map = self._point_map(targets.points, self.drivers.point_weights,
-                                    self.drivers.stretch_weights)
-        n_simplex = system.to_rhs.shape[1]
+        # Positions of points under their drivers' maps are linear in θ: p = point_map @ θ,
+        # held as its drivers' columns and its bend stretch's (never stacked, then split).
+        point_map, point_stretch = self._point_maps(targets.points, self.drivers.point_weights,
+                                                    self.drivers.stretch_weights)
+        if point_stretch is None:
+            point_stretch = sp.csr_matrix((point_map.shape[0], 0))
         fixed = split.fixed
         # Constrained vertices: x_c = L θ, the map of their point, or an external driver's.
         follow = fixed_driver < 0
@@ -456,18 +469,21 @@ class SimplexDeformer:
              (np.nonzero(follow)[0], targets.follow_point[fixed][follow])),
             shape=(len(fixed), point_map.shape[0]),
         )
-        fixed_map = (selector @ point_map + self._point_map(self.rest[fixed], external)).tocsr()
-        rhs_map = split.reduce(system.to_rhs @ point_map[:n_simplex], fixed_map).tocsr()
+        fixed_map = (selector @ point_map + self._point_maps(self.rest[fixed], external)[0])
+        # The right-hand side of the free vertices: to_rhs's columns are the simplex points,
+        # the first of the points (an empty column for each point after them).
+        to_rhs = system.to_rhs[split.free]
+        to_rhs = sp.csr_matrix((to_rhs.data, to_rhs.indices, to_rhs.indptr),
+                               shape=(len(split.free), point_map.shape[0]))
+        self._fixed_map = fixed_map.tocsr()
+        self._rhs_map = split.reduce_free(to_rhs @ point_map, self._fixed_map).tocsr()
         # A frame applies the drivers' columns as they are and the bend stretch's through
         # StretchMap (its terms are 4 frame coefficients times one vector per pair).
-        blocks = self._stride * self._k_total
         n_joints = len(self.drivers.joint_child)
-        self._fixed_map = fixed_map[:, :blocks]
-        self._rhs_map = rhs_map[:, :blocks]
-        self._fixed_stretch = StretchMap(fixed_map[:, blocks:], self.drivers.stretch_joint,
-                                         n_joints)
-        self._rhs_stretch = StretchMap(rhs_map[:, blocks:], self.drivers.stretch_joint,
-                                       n_joints)
+        fixed_stretch = selector @ point_stretch
+        self._fixed_stretch = StretchMap(fixed_stretch, self.drivers.stretch_joint, n_joints)
+        self._rhs_stretch = StretchMap(split.reduce_free(to_rhs @ point_stretch, fixed_stretch),
+                                       self.drivers.stretch_joint, n_joints)
 
     @property
     def fixed(self):
@@ -487,7 +503,13 @@ class SimplexDeformer:
         w_pk [u_p, 1] in driver k's block (θ stacks each driver's [M'^T; T']), then
         w_pe (d_j·u_p − d_j·J_j) on the 4 bend stretch terms of each pair e = (driver, joint j)
         (targets.driver_transforms). `weights` a (P, K) sparse matrix, `stretch_weights`
-        (P, 4E) (None: no stretch); built as CSR directly from their CSR rows (no COO sort)."""
+        (P, 4E) (None: no stretch)."""
+        blocks, stretch = self._point_maps(points, weights, stretch_weights)
+        return blocks if stretch is None else sp.hstack([blocks, stretch], format="csr")
+
+    def _point_maps(self, points, weights, stretch_weights=None):
+        """_point_map as its drivers' columns and its bend stretch's (None without bend
+        stretch), both built as CSR directly from their CSR rows (no COO sort)."""
         d, stride = self.dim, self._stride
         weights = sp.csr_matrix(weights)
         weights.sum_duplicates()  # canonical: sorted columns, so the blocks come out sorted
@@ -500,14 +522,24 @@ class SimplexDeformer:
         out = sp.csr_matrix((vals, cols, stride * weights.indptr),
                             shape=(len(points), stride * self._k_total))
         if not self.drivers.stretch_terms:
-            return out
+            return out, None
         if stretch_weights is None:
-            stretch = sp.csr_matrix((len(points), self.drivers.stretch_terms))
-        else:
-            stretch = sp.csr_matrix(stretch_weights, copy=True)
-            row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr))
-            stretch.data *= (u[row] * self._stretch_axis[stretch.indices // 4]).sum(axis=1)
-        return sp.hstack([out, stretch], format="csr")
+            return out, sp.csr_matrix((len(points), self.drivers.stretch_terms))
+        stretch = sp.csr_matrix(stretch_weights, copy=True)
+        # d_j·u_p − d_j·J_j once per (point, pair), for its 4 adjacent terms (Drivers'
+        # stretch_weights): a sum over the (entries, 4) of every term took 1.3 s at 150k.
+        terms = stretch.data.reshape(-1, 4)
+        row = np.repeat(np.arange(stretch.shape[0]), np.diff(stretch.indptr) // 4)
+        pair = stretch.indices[::4] // 4
+        # Σ_c u_pc axis_ec, summed in order by coordinate over contiguous columns (3x
+        # faster than rows of u: 0.2 s at 150k vertices).
+        axis = np.ascontiguousarray(self._stretch_axis.T)
+        along = np.ascontiguousarray(points[:, 0]).take(row) * axis[0].take(pair)
+        for c in range(1, d):
+            along += np.ascontiguousarray(points[:, c]).take(row) * axis[c].take(pair)
+        along += axis[d].take(pair)  # u_pd = 1
+        terms *= along[:, None]
+        return out, stretch
 
     # ---- per frame -------------------------------------------------------------------------
 
@@ -641,16 +673,27 @@ class StretchMap:
     4x fewer products than on the 4E terms (DESIGN.md §1.3). Pairs come sorted by joint."""
 
     def __init__(self, linear, pair_joint, n_joints):
-        linear = sp.coo_matrix(linear)
+        linear = sp.csc_matrix(linear)
+        linear.sum_duplicates()  # each column's rows sorted, once
         rows, pairs = linear.shape[0], linear.shape[1] // 4
-        col, row = linear.col.astype(np.int64), linear.row.astype(np.int64)
-        key, entry = np.unique(col // 4 * rows + row, return_inverse=True)
-        self.values = np.zeros((len(key), 4))
-        np.add.at(self.values, (entry, col % 4), linear.data)
-        indptr = np.searchsorted(key // rows, np.arange(pairs + 1))
+        got = _same_rows_per_pair(linear)
+        if got is not None:  # each pair's 4 columns hold the same rows (the usual case)
+            self.values, row, indptr = got
+        else:
+            col = np.repeat(np.arange(linear.shape[1]), np.diff(linear.indptr))
+            key = col // 4 * rows + linear.indices
+            # By (pair, row): a pair's 4 columns are 4 sorted runs, which a stable sort merges.
+            order = np.argsort(key, kind="stable")
+            ranked = key[order]
+            new = np.ones(len(key), bool)
+            new[1:] = ranked[1:] != ranked[:-1]
+            entry = np.cumsum(new) - 1
+            key = ranked[new]
+            self.values = np.zeros((len(key), 4))
+            self.values[entry, col[order] % 4] = linear.data[order]  # one per (entry, term)
+            row, indptr = key % rows, np.searchsorted(key // rows, np.arange(pairs + 1))
         # CSC: joint j's entries are one run of the data (pairs sorted by joint).
-        self.matrix = sp.csc_matrix((np.zeros(len(key)), key % rows, indptr),
-                                    shape=(rows, pairs))
+        self.matrix = sp.csc_matrix((np.zeros(len(row)), row, indptr), shape=(rows, pairs))
         self.joint_start = self.matrix.indptr[np.searchsorted(pair_joint,
                                                                np.arange(n_joints + 1))]
 
@@ -671,6 +714,28 @@ class StretchMap:
         cols = (4 * pair[:, None] + np.arange(4)).ravel()
         return sp.csc_matrix((self.values.ravel(), (np.repeat(m.indices, 4), cols)),
                              shape=(m.shape[0], 4 * m.shape[1]))
+
+
+def _same_rows_per_pair(linear):
+    """StretchMap's (values (entries, 4), rows, indptr) read off a canonical CSC (rows, 4E)
+    whose 4 columns of each pair hold the same rows, without sorting; None otherwise."""
+    count = np.diff(linear.indptr).reshape(-1, 4)
+    if not (count == count[:, :1]).all():
+        return None
+    count = count[:, 0]
+    indptr = np.concatenate([[0], np.cumsum(count)])
+    # Entry r of pair e, term k, is at linear.indptr[4e] + k count_e + r.
+    first = np.repeat(linear.indptr[:-1:4] - indptr[:-1], count) + np.arange(indptr[-1])
+    step = np.repeat(count, count)
+    row = linear.indices[first]
+    values = np.empty((len(first), 4))
+    values[:, 0] = linear.data[first]
+    for k in range(1, 4):
+        at = first + k * step
+        if not np.array_equal(linear.indices[at], row):
+            return None
+        values[:, k] = linear.data[at]
+    return values, row, indptr
 
 
 def _best_time(run, repeats=TIMING_REPEATS):
