@@ -515,6 +515,9 @@ def _plain_drivers(table, pts, owner, twist_joint, tail_joint, t, levels, share)
 H_LEVELS = {"limb": 16, "bone": 64}
 
 
+RUN_ROWS = 1024  # unique_rows looks for runs of equal rows in longer inputs
+
+
 def unique_rows(a, return_index=False):
     """np.unique(a, axis=0, return_inverse=True) (and return_index) for rows of few distinct
     values per column, far faster than sorting rows as bytes (5 s -> 0.3 s at 150k vertices):
@@ -525,6 +528,17 @@ def unique_rows(a, return_index=False):
     if a.ndim != 2 or len(a) == 0 or a.shape[1] == 0:
         out = np.unique(a, axis=0, return_index=True, return_inverse=True)
         return out if return_index else (out[0], out[2])
+    if len(a) > RUN_ROWS:
+        # Runs of equal rows (a face's corners, a bone's faces) are ranked once, by their
+        # first row: the same distinct rows, first occurrences and order.
+        change = np.ones(len(a), bool)
+        change[1:] = (a[1:] != a[:-1]).any(axis=1)
+        heads = np.flatnonzero(change)
+        if len(heads) < 0.75 * len(a):
+            run = np.cumsum(change) - 1
+            uniq, first, inverse = unique_rows(a[heads], return_index=True)
+            return (uniq, heads[first], inverse[run]) if return_index else \
+                (uniq, inverse[run])
     integer = np.issubdtype(a.dtype, np.integer) or a.dtype == bool
     got = _ranked_rows(a, table_only=True) if integer else None
     if got is None:
