@@ -148,7 +148,7 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend
     point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1).
     centroids (faces, 3): the faces' centroids, if known. Each joint's work is on its own
     faces (grouped once by owner and head joint) and its surface distances stop past the
-    band (`dijkstra`'s limit): 2.5 s -> 0.8 s at 150k vertices."""
+    band (`dijkstra`'s limit)."""
     n = len(vertices)
     graph = surface_graph(vertices, triangles)
     component = None  # the graph's connected parts, when a limited distance needs them
