@@ -241,10 +241,8 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
         pivot = None  # quantised steps do not turn about a pivot (chain_plan)
         if not quantised:
             # The pivot of "bone": the point's projection on its owner's bone.
-            c = points[band]
             b = np.maximum(p_owner[band], 0)
-            along = np.clip(((c - skeleton.heads[b]) * skeleton.axes[b]).sum(axis=1), 0.0,
-                            skeleton.lengths[b])
+            along = point_parameters(skeleton, points[band], b) * skeleton.lengths[b]
             pivot = np.zeros((len(points), 3))
             pivot[band] = skeleton.heads[b] + along[:, None] * skeleton.axes[b]
         _chain_drivers(table, band, samples, p_owner, twist, t, piece[point_face], joints,
@@ -431,7 +429,8 @@ class _DriverTable:
         for dst, src in zip(packed, (step_joint, step_h, step_tau, step_hf), strict=True):
             dst[rows[0], slot[rows]] = src[rows]
         base, base_joint, base_twist, pivot = column(0), column(1), column(2), column(7)
-        plan = chain_plan(base, base_joint, base_twist, *packed, pivot, quantised)
+        plan, step_power = chain_plan(base, base_joint, base_twist, *packed, pivot,
+                                      quantised)
         # Drivers whose chains end on one trie node are the same map (e.g. equal once their
         # identity steps are dropped): keep the first of each, and merge their weights.
         _, first, driver_id = np.unique(plan.chain_node, return_index=True, return_inverse=True)
@@ -447,8 +446,8 @@ class _DriverTable:
                                                                     driver_id)
         plan = dataclasses.replace(
             plan, chain_node=plan.chain_node[first],
-            power_slope=_power_slopes(plan, pairs, slope, [a[first] for a in packed],
-                                      pivot[first], quantised))
+            power_slope=_power_slopes(len(plan.power_joint), plan.power_h_face, pairs, slope,
+                                      packed[0][first], step_power[first]))
         return Drivers(base[first], base_joint[first], base_twist[first],
                        *(a[first] for a in packed), pivot[first], joints.parent,
                        joints.child, weights, samples.radius, samples.width,
@@ -766,35 +765,23 @@ def _stacked(columns, n):
     return np.stack(columns, axis=1) if columns else np.zeros((n, 0))
 
 
-def _power_slopes(plan, pairs, slope, steps, pivot, quantised):
-    """(G,) the mean h' of the band points each power of the plan turns (_widenings): over
-    the points of the (driver, joint) pairs whose driver takes the power at that joint,
-    `slope` the pairs' sums of w h' and of w; steps the drivers' (joint, h, τ, h_face)
-    arrays, keyed as chain_plan does. 0 where no band point takes it, and at h_face 0 or 1
-    (the joint's identity or whole map, also the step of points past the band; every step of
+def _power_slopes(n_powers, power_h_face, pairs, slope, step_joint, step_power):
+    """(G,) the mean h' of the band points each power turns (_widenings): over the points of
+    the (driver, joint) pairs whose driver takes the power at that joint, `slope` the pairs'
+    sums of w h' and of w; step_joint and step_power (K, S) the drivers' steps and the power
+    each takes (chain_plan). 0 where no band point takes it, and at h_face 0 or 1 (the
+    joint's identity or whole map, also the step of points past the band; every step of
     blend_map "bone", whose h_face places its pivot on one side)."""
-    out = np.zeros(len(plan.power_joint))
-    if not len(pairs) or not len(out):
+    out = np.zeros(n_powers)
+    if not len(pairs) or not n_powers:
         return out
     drv, jnt = pairs[:, 0], pairs[:, 1]
-    step_joint, step_h, _, step_hf = (a[drv] for a in steps)
-    at = step_joint == jnt[:, None]  # none: the step at h = 0 was dropped (an identity)
-    s = np.argmax(at, axis=1)
-    row = np.arange(len(drv))
-    hf = step_hf[row, s]
-    h = hf if quantised else step_h[row, s]
-    q = np.zeros((len(drv), 3)) if quantised else pivot[drv]
-    keys = np.concatenate([
-        np.column_stack([plan.power_joint, plan.power_h, plan.power_h_face, plan.power_pivot]),
-        np.column_stack([jnt, h, hf, q])])
-    _, inverse = unique_rows(keys)
-    index = np.full(int(inverse.max()) + 1, -1, np.int64)
-    index[inverse[:len(out)]] = np.arange(len(out))
-    power = index[inverse[len(out):]]
-    on = (power >= 0) & at.any(axis=1)
-    total = np.bincount(power[on], slope[on, 0], len(out))
-    weight = np.bincount(power[on], slope[on, 1], len(out))
-    inner = (plan.power_h_face > 0) & (plan.power_h_face < 1)
+    at = step_joint[drv] == jnt[:, None]  # none: the step at h = 0 was dropped (an identity)
+    on = at.any(axis=1)
+    power = step_power[drv, np.argmax(at, axis=1)][on]
+    total = np.bincount(power, slope[on, 0], n_powers)
+    weight = np.bincount(power, slope[on, 1], n_powers)
+    inner = (power_h_face > 0) & (power_h_face < 1)
     return np.where(inner, total / np.maximum(weight, 1e-300), 0.0)
 
 
@@ -849,9 +836,10 @@ class ChainPlan:
 
 def chain_plan(owner, base_joint, base_twist, step_joint, step_h, step_twist, step_h_face,
                pivot, quantised):
-    """The ChainPlan of K chains (Drivers' arrays, steps packed to the front). Quantised
-    steps ("face"/"joint" with levels) turn by h_face alone about the joint, so h := h_face
-    and the pivot does not matter (_step_factors)."""
+    """The ChainPlan of K chains (Drivers' arrays, steps packed to the front), and (K, S) the
+    power each step takes (-1: no step). Quantised steps ("face"/"joint" with levels) turn
+    by h_face alone about the joint, so h := h_face and the pivot does not matter
+    (_step_factors)."""
     _, first, chain_base = unique_rows(np.stack([owner, base_joint, base_twist], axis=1),
                                        return_index=True)
     on = step_joint >= 0
@@ -868,6 +856,8 @@ def chain_plan(owner, base_joint, base_twist, step_joint, step_h, step_twist, st
     steps, factor_on = unique_rows(np.stack([power, twist], axis=1))
     factor = np.full(on.shape, -1, np.int64)
     factor[on] = factor_on
+    step_power = np.full(on.shape, -1, np.int64)
+    step_power[on] = power
     node = chain_base.copy()
     start = len(first)
     parents, level_steps = [], []
@@ -883,7 +873,7 @@ def chain_plan(owner, base_joint, base_twist, step_joint, step_h, step_twist, st
     return ChainPlan(owner[first], base_joint[first], base_twist[first],
                      joint[power_first], h[power_first], hf[power_first], q[power_first],
                      joint[twist_first], tau[twist_first], steps[:, 0], steps[:, 1],
-                     tuple(parents), tuple(level_steps), node)
+                     tuple(parents), tuple(level_steps), node), step_power
 
 
 def driver_transforms(skeleton, transforms, drivers, settings):
