@@ -907,8 +907,10 @@ def driver_transforms(skeleton, transforms, drivers, settings):
         g_quat = quat_from_matrix(g_rot)
         if drivers.stretch_terms:
             coef = _stretch_coefficients(settings, g_quat, drivers.stretch_limits)
+    # The limb's rest direction d_j at each joint (the bend stretch's and widening's axis).
+    limb = bandlib.limb_direction(skeleton, jp, jc) if drivers.stretch_terms else None
     if len(plan.step_power):
-        widen = _widenings(skeleton, plan, settings, jp, jc, coef) \
+        widen = _widenings(skeleton, plan, settings, jc, limb, coef) \
             if drivers.stretch_terms and settings.bend_volume > 0 else None
         steps = _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi, widen)
         start = len(plan.base_owner)
@@ -919,7 +921,7 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     chains = np.take(nodes, plan.chain_node, axis=2)  # (3, 4, K)
     if not drivers.stretch_terms:
         return chains.transpose(2, 0, 1), np.zeros((0, 3)), np.zeros((len(jc), 4))
-    return chains.transpose(2, 0, 1), _stretched_axes(skeleton, drivers, chains), coef
+    return chains.transpose(2, 0, 1), _stretched_axes(drivers, chains, limb), coef
 
 
 def _compose(a, b, out):
@@ -995,11 +997,10 @@ def stretch_axes(skeleton, drivers):
     return d, (d * skeleton.heads[drivers.joint_child[j]]).sum(axis=1)
 
 
-def _stretched_axes(skeleton, drivers, chains):
-    """(E, 3) M_D d_j of each (driver D, joint j) pair, d_j the limb's rest direction; chains
-    the drivers' maps as (3, 4, K)."""
-    d = bandlib.limb_direction(skeleton, drivers.joint_parent, drivers.joint_child)
-    d = d[drivers.stretch_joint].T  # (3, E)
+def _stretched_axes(drivers, chains, limb):
+    """(E, 3) M_D d_j of each (driver D, joint j) pair, d_j the limb's rest direction (limb,
+    (J, 3)); chains the drivers' maps as (3, 4, K)."""
+    d = limb[drivers.stretch_joint].T  # (3, E)
     maps = np.take(chains[:, :3], drivers.stretch_source, axis=2)  # (3, 3, E) linear parts
     return (maps[:, 0] * d[0] + maps[:, 1] * d[1] + maps[:, 2] * d[2]).T
 
@@ -1026,19 +1027,20 @@ def _stretch_coefficients(settings, g_quat, limits):
     return share[:, None] * np.concatenate([2.0 * mu[:, None], -angle[:, None] * axis], axis=1)
 
 
-def _widenings(skeleton, plan, settings, jp, jc, coef):
+def _widenings(skeleton, plan, settings, jc, limb, coef):
     """(G, 3, 3), (G, 3): each power's widening x + q P_j (x − J_j) of the limb's cross-
     section (P_j = I − d_j d_j^T, d_j the limb's rest direction, J_j the joint) by 1 + q =
     σ^(-γ/2), γ = bend_volume, σ = 1 + 2αμ_j h' the band's stretch along the limb at the
-    power's points (c_j0 = 2αμ_j; h' their mean, _power_slopes). At γ = 1 the cross-section's
-    area grows by 1/σ as the band shortens by σ: its volume is kept (DESIGN.md §1.2). The
+    power's points (c_j0 = 2αμ_j; h' their mean, _power_slopes; limb (J, 3) the d_j). At
+    γ = 1 the cross-section's area grows by 1/σ as the band shortens by σ: its volume is kept
+    (DESIGN.md §1.2). The
     bending part (−αΔ n·l, odd across the limb) changes no volume and is not widened. Applied
     right of the power (_step_factors; for a chain's last step in rest space, for an earlier
     one in the frame its joint's parent side moves in): no term of θ, nothing per driver."""
     j = plan.power_joint
     sigma = np.maximum(1.0 + coef[j, 0] * plan.power_slope, SQUEEZE_FLOOR)
     q = sigma ** (-0.5 * settings.bend_volume) - 1.0
-    d = bandlib.limb_direction(skeleton, jp, jc)[j]
+    d = limb[j]
     w = q[:, None, None] * (np.eye(3) - d[:, :, None] * d[:, None, :])
     return w, skeleton.heads[jc][j]
 
