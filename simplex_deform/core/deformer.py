@@ -686,16 +686,9 @@ class StretchMap:
             self.values, row, indptr = got
         else:
             col = np.repeat(np.arange(linear.shape[1]), np.diff(linear.indptr))
-            key = col // 4 * rows + linear.indices
-            # By (pair, row): a pair's 4 columns are 4 sorted runs, which a stable sort merges.
-            order = np.argsort(key, kind="stable")
-            ranked = key[order]
-            new = np.ones(len(key), bool)
-            new[1:] = ranked[1:] != ranked[:-1]
-            entry = np.cumsum(new) - 1
-            key = ranked[new]
+            key, entry = np.unique(col // 4 * rows + linear.indices, return_inverse=True)
             self.values = np.zeros((len(key), 4))
-            self.values[entry, col[order] % 4] = linear.data[order]  # one per (entry, term)
+            self.values[entry, col % 4] = linear.data  # one per (entry, term): summed above
             row, indptr = key % rows, np.searchsorted(key // rows, np.arange(pairs + 1))
         # CSC: joint j's entries are one run of the data (pairs sorted by joint).
         self.matrix = sp.csc_matrix((np.zeros(len(row)), row, indptr), shape=(rows, pairs))
