@@ -153,8 +153,7 @@ def bind(
     joint_blend of the bone length, each point turning about the joint; or 'limb', joint_blend
     limb radii on the surface, one map per band face; bend_stretch, bend_volume: the limb band's
     stretch along a bent limb and the share of the volume it takes given back by widening the
-    limb). A connected piece whose faces all belong
-    to one bone (and holds no pin) moves
+    limb). A connected piece whose faces all belong to one bone (and holds no pin) moves
     exactly with that bone (DESIGN.md §1.5).
     """
     t_start = time.perf_counter()
