@@ -282,9 +282,9 @@ def solve(objects, depsgraph=None):
                 report_failure(obj, error)
                 continue
             digest = b"".join(frame.digest_parts())
-            if digest == b.last_inputs and output.has_positions(obj.data):
-                if not output.has_positions(obj.data, when):
-                    output.set_frame(obj.data, when)  # the same pose on another frame: ours
+            if digest == b.last_inputs and output.has_positions(obj):
+                if not output.has_positions(obj, when):
+                    output.set_frame(obj, when)  # the same pose on another frame: ours
                     written.append(obj)
                 continue
             todo.append((obj, b))
@@ -297,7 +297,7 @@ def solve(objects, depsgraph=None):
                 report_failure(obj, error)
             continue
         for (obj, b), x, (digest, when) in zip(todo, positions, digests, strict=True):
-            output.write_positions(obj.data, x, when)
+            output.write_positions(obj, x, when)
             b.last_inputs = digest
             written.append(obj)
             if obj.simplex_deform.last_error:

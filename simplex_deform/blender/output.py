@@ -1,10 +1,13 @@
 """The non-destructive output (DESIGN.md §2): a Geometry Nodes modifier that sets positions from
 a float32 point attribute written each frame. The rest positions are never touched.
 
-The positions carry the frame they were solved for, and the modifier sets them only on that frame
-(Scene Time); on any other frame it passes its input through. Where the extension is not running
-(fallback.py keeps the rig's Armature modifier on before this one in saved files) a file then
-plays Blender's own result instead of one frozen pose."""
+The modifier's "Solved Frame" input carries the frame the positions were solved for, and the
+modifier sets them only on that frame (Scene Time); on any other frame it passes its input
+through. Where the extension is not running (fallback.py keeps the rig's Armature modifier on
+before this one in saved files) a file then plays Blender's own result instead of one frozen
+pose. (Version 2 kept that frame in a second point attribute: one float per vertex, written and
+compared every frame; measured, the input saves 0.26 ms of a 37k-vertex frame, 0.38 ms at 150k.)
+"""
 
 import bpy
 import numpy as np
@@ -13,9 +16,13 @@ from . import mesh_io
 
 POSITIONS = "simplex_deformed"  # POINT FLOAT_VECTOR attribute holding the solved positions
 MODIFIER = "Simplex Deform"
-FRAME = "simplex_deformed_frame"  # POINT FLOAT attribute: the frame the positions belong to
+FRAME_INPUT = "Solved Frame"  # the modifier input: the frame the positions belong to
+NOT_SOLVED = -1.0e9  # its value before any solve: equal to no frame
+FRAME_EPSILON = 1e-3  # frames (with subframes) this close are the same frame
+LEGACY_FRAME = "simplex_deformed_frame"  # version 2's per-vertex frame attribute
 NODE_GROUP = "Simplex Deform Output"
-GROUP_VERSION = 2  # 1: set positions on every frame; 2: only on the frame they were solved for
+GROUP_VERSION = 3  # 1: set positions on every frame; 2: only on the frame they were solved for
+# (a point attribute); 3: that frame as a modifier input
 _VERSION_KEY = "simplex_deform_version"
 
 
@@ -29,13 +36,17 @@ def node_group():
         return group
     group = bpy.data.node_groups.new(NODE_GROUP, "GeometryNodeTree")
     group.is_modifier = True
-    group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
-    group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
     _build(group)
     return group
 
 
 def _build(group):
+    """(Re)build the group's interface and nodes: Geometry and Solved Frame in, Geometry out."""
+    group.interface.clear()
+    group.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    frame = group.interface.new_socket(FRAME_INPUT, in_out="INPUT", socket_type="NodeSocketFloat")
+    frame.default_value = NOT_SOLVED
+    group.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
     nodes, links = group.nodes, group.links
     nodes.clear()
     source = nodes.new("NodeGroupInput")
@@ -43,23 +54,20 @@ def _build(group):
     attribute = nodes.new("GeometryNodeInputNamedAttribute")
     attribute.data_type = "FLOAT_VECTOR"
     attribute.inputs["Name"].default_value = POSITIONS
-    stored = nodes.new("GeometryNodeInputNamedAttribute")
-    stored.data_type = "FLOAT"
-    stored.inputs["Name"].default_value = FRAME
     time = nodes.new("GeometryNodeInputSceneTime")
     same = nodes.new("FunctionNodeCompare")
     same.data_type, same.operation = "FLOAT", "EQUAL"
-    same.inputs["Epsilon"].default_value = 1e-3  # both sides are float32 of the same frame
+    same.inputs["Epsilon"].default_value = FRAME_EPSILON  # both float32 of the same frame
     both = nodes.new("FunctionNodeBooleanMath")
     both.operation = "AND"
     set_position = nodes.new("GeometryNodeSetPosition")
     source.location, attribute.location = (-600, 0), (-600, -150)
-    stored.location, time.location = (-800, -350), (-800, -500)
+    time.location = (-800, -500)
     same.location, both.location = (-600, -400), (-400, -250)
     set_position.location, sink.location = (-150, 0), (100, 0)
     links.new(source.outputs[0], set_position.inputs["Geometry"])
     links.new(attribute.outputs["Attribute"], set_position.inputs["Position"])
-    links.new(stored.outputs["Attribute"], same.inputs[0])  # A (float)
+    links.new(source.outputs[FRAME_INPUT], same.inputs[0])  # A (float)
     links.new(time.outputs["Frame"], same.inputs[1])  # B (float)
     links.new(attribute.outputs["Exists"], both.inputs[0])
     links.new(same.outputs["Result"], both.inputs[1])
@@ -107,42 +115,59 @@ def scene_frame(depsgraph=None):
     return scene.frame_current + scene.frame_subframe
 
 
-def write_positions(mesh, positions, frame=None):
-    """Write (n, 3) positions into the attribute, as float32 (DESIGN.md §2), for `frame` (the
-    scene frame they were solved for; None: the context scene's current frame)."""
+def write_positions(obj, positions, frame=None):
+    """Write (n, 3) positions into the mesh's attribute, as float32 (DESIGN.md §2), for `frame`
+    (the scene frame they were solved for; None: the context scene's current frame)."""
+    mesh = obj.data
     attr = mesh_io.ensure_attribute(mesh, POSITIONS, "FLOAT_VECTOR", "POINT")
     attr.data.foreach_set("vector", np.ascontiguousarray(positions, dtype=np.float32).ravel())
-    set_frame(mesh, frame)
-
-
-def set_frame(mesh, frame=None):
-    """Mark the stored positions as belonging to `frame` (None: the current frame)."""
-    if frame is None:
-        frame = scene_frame()
-    attr = mesh_io.ensure_attribute(mesh, FRAME, "FLOAT", "POINT")
-    attr.data.foreach_set("value", np.full(len(mesh.vertices), frame, dtype=np.float32))
+    set_frame(obj, frame)
+    legacy = mesh.attributes.get(LEGACY_FRAME)  # a mesh bound by version 2
+    if legacy is not None:
+        mesh.attributes.remove(legacy)
     mesh.update_tag()  # Blender 4.2's foreach_set does not tag the mesh for re-evaluation
 
 
-def stored_frame(mesh):
+def _frame_input(obj):
+    """(modifier, the identifier of its Solved Frame input), or (None, None)."""
+    mod = find_modifier(obj)
+    if mod is None:
+        return None, None
+    socket = mod.node_group.interface.items_tree.get(FRAME_INPUT)
+    return (mod, socket.identifier) if socket is not None else (None, None)
+
+
+def set_frame(obj, frame=None):
+    """Mark the stored positions as belonging to `frame` (None: the current frame)."""
+    mod, key = _frame_input(obj)
+    if mod is None:
+        return
+    mod[key] = float(scene_frame() if frame is None else frame)
+    obj.data.update_tag()
+
+
+def stored_frame(obj):
     """The frame the stored positions belong to, or None."""
-    attr = mesh.attributes.get(FRAME)
-    if attr is None or attr.domain != "POINT" or attr.data_type != "FLOAT" or not len(attr.data):
+    mod, key = _frame_input(obj)
+    if mod is None or key not in mod.keys() or mod[key] == NOT_SOLVED:
         return None
-    return attr.data[0].value
+    return mod[key]
 
 
-def has_positions(mesh, frame=None):
+def has_positions(obj, frame=None):
     """Positions are stored for every vertex (and, given `frame`, belong to that frame)."""
-    attr = mesh.attributes.get(POSITIONS)
-    if attr is None or len(attr.data) != len(mesh.vertices):
+    attr = obj.data.attributes.get(POSITIONS)
+    if attr is None or len(attr.data) != len(obj.data.vertices):
         return False
-    return frame is None or stored_frame(mesh) == np.float32(frame)
+    if frame is None:
+        return True
+    stored = stored_frame(obj)
+    return stored is not None and abs(stored - frame) < FRAME_EPSILON
 
 
 def clear_positions(mesh):
     """Show the rest mesh: remove the attribute (the node group then changes nothing)."""
-    for name in (POSITIONS, FRAME):
+    for name in (POSITIONS, LEGACY_FRAME):
         attr = mesh.attributes.get(name)
         if attr is not None:
             mesh.attributes.remove(attr)

@@ -115,7 +115,7 @@ def test_an_older_output_group_is_rebuilt_on_load(empty_scene, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.open_mainfile(filepath=path)
     group = bpy.data.node_groups["Simplex Deform Output"]
-    assert group["simplex_deform_version"] == 2
+    assert group["simplex_deform_version"] == 3
     assert any(n.bl_idname == "GeometryNodeInputSceneTime" for n in group.nodes)
     obj = bpy.data.objects[name]
     bpy.context.scene.frame_set(12)
