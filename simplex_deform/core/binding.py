@@ -90,8 +90,8 @@ class MeshBinding:
         """(B, 3, 4) bone maps in the mesh's local space (DESIGN.md §1.2), or None."""
         if self.rest_matrices is None:
             return None
-        to_mesh = skel.space_map(pose.mesh_world, pose.armature_world)
-        maps = skel.blender_transforms(pose.pose_matrices, self.rest_inverse, to_mesh)
+        to_mesh, from_mesh = skel.space_maps(pose.mesh_world, pose.armature_world)
+        maps = skel.blender_transforms(pose.pose_matrices, self.rest_inverse, to_mesh, from_mesh)
         if self.bone_mode == "SEGMENT":
             sk = self.deformer.skeleton
             heads = skel.apply_transforms(maps, sk.heads)

@@ -156,7 +156,11 @@ def affine_inverse(matrices, what="a transform", fix="give it a non-zero scale o
     """Inverses of (..., 4, 4) affine maps in closed form (adjugate of the linear part): far
     cheaper than LAPACK for many small matrices. Raises SingularTransformError for a map that
     cannot be inverted (check_invertible's test)."""
-    m = check_invertible(matrices, what, fix)
+    return _inverse(check_invertible(matrices, what, fix))
+
+
+def _inverse(m):
+    """affine_inverse of maps already checked."""
     a = m[..., :3, :3]
     c0 = _cross(a[..., 1, :], a[..., 2, :])
     c1 = _cross(a[..., 2, :], a[..., 0, :])
@@ -208,8 +212,19 @@ def check_invertible(matrix, what, fix="give it a non-zero scale on every axis")
 
 def space_map(mesh_world, armature_world):
     """4x4 map from armature space to the mesh object's local space: W_mesh^-1 W_arm."""
-    return np.linalg.solve(check_invertible(mesh_world, "the mesh object"),
-                           check_invertible(armature_world, "the armature object"))
+    return space_maps(mesh_world, armature_world)[0]
+
+
+def space_maps(mesh_world, armature_world):
+    """(W_mesh^-1 W_arm, W_arm^-1 W_mesh): armature space to the mesh's and back, both world
+    matrices checked and inverted at once (a frame's fixed cost per mesh)."""
+    worlds = np.stack([np.asarray(mesh_world, dtype=np.float64),
+                       np.asarray(armature_world, dtype=np.float64)])
+    if not np.isfinite(worlds).all() or not _keeps_volume(worlds[:, :3, :3]).all():
+        check_invertible(worlds[0], "the mesh object")  # raises, naming the object
+        check_invertible(worlds[1], "the armature object")
+    inverse = _inverse(worlds)
+    return inverse[0] @ worlds[1], inverse[1] @ worlds[0]
 
 
 def rest_inverses(rest_matrices):
@@ -217,12 +232,14 @@ def rest_inverses(rest_matrices):
     return affine_inverse(rest_matrices, "a bone's rest matrix", "give the bone a length and roll")
 
 
-def blender_transforms(pose_matrices, rest_inverse, armature_to_mesh):
+def blender_transforms(pose_matrices, rest_inverse, armature_to_mesh, mesh_to_armature=None):
     """Blender mode (DESIGN.md §1.2): D_b = pose.matrix @ matrix_local^-1 in armature space,
-    conjugated into the mesh's local space; rest_inverse from rest_inverses. Returns (B, 3, 4)."""
+    conjugated into the mesh's local space; rest_inverse from rest_inverses, the inverse map
+    (space_maps) worked out when not given. Returns (B, 3, 4)."""
     m = np.asarray(armature_to_mesh, dtype=np.float64)
+    back = affine_inverse(m) if mesh_to_armature is None else mesh_to_armature
     d = np.asarray(pose_matrices, float) @ rest_inverse
-    return (m @ d @ affine_inverse(m))[:, :3, :]
+    return (m @ d @ back)[:, :3, :]
 
 
 LEAF_SAMPLE = 20000  # points used to measure how far the mesh reaches beyond a leaf
