@@ -121,7 +121,8 @@ def parser():
     bench.add_argument("--data", default=None,
                        help=f"folder of the glTF rigs (default: {DEFAULT_DATA})")
     bench.add_argument("--out", default="out", help="folder for pictures (default: out)")
-    bench.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    bench.add_argument("--json", default=None,
+                       help="also write the rows to this JSON file (--core, --quality, --blender)")
 
     package = commands.add_parser("package", help="build one extension zip per platform")
     package.add_argument("--out", required=True, help="folder for the zips")
@@ -245,9 +246,26 @@ def run_bench(args):
             elif args.blender:
                 from .bench import blender_bench
 
-                blender_bench.main(rig, say=say)
-                blender_bench.main_characters(data, say=say)
+                rows = blender_bench.main(rig, say=say)
+                rows += blender_bench.main_characters(data, say=say)
+                if args.json:
+                    _write_rows(args.json, rows)
     return 0
+
+
+def _write_rows(path, rows):
+    """The bench's rows as JSON: their numbers and names (arrays and objects left out)."""
+    import json
+
+    import numpy as np
+
+    def plain(value):
+        return value.item() if isinstance(value, np.generic) else value
+
+    kept = [{k: plain(v) for k, v in row.items()
+             if isinstance(plain(v), (int, float, str, bool, type(None)))} for row in rows]
+    with open(path, "w") as f:
+        json.dump(kept, f, indent=1)
 
 
 def main(argv=None, prog=None):
