@@ -119,7 +119,8 @@ def surface_nets(sdf, lo, hi, cell):
         e = np.argwhere(a != b)
         e = e[(e[:, o1] > 0) & (e[:, o2] > 0) & (e[:, o1] < cells[o1])
               & (e[:, o2] < cells[o2])]
-        flip = a[tuple(e.T)]
+        # (o1, o2, axis) is right-handed for x and z but not for y: y's ring turns the other way.
+        flip = a[tuple(e.T)] != (axis == 1)
         ring = []
         for d1, d2 in ((-1, -1), (0, -1), (0, 0), (-1, 0)):
             c = e.copy()
