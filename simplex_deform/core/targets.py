@@ -133,6 +133,10 @@ class Drivers:
     stretch_weights: sp.csr_matrix = None
     plan: "ChainPlan" = None  # how a frame evaluates the chains (chain_plan)
     stretch_limits: np.ndarray = None  # (J, 2) max h' and max h'|l| of each joint's band
+    # Joints whose bands share points (a short bone's two ends): the pairs (P, 2) and, over
+    # their shared points, max h' and h'|l| of the first joint, then of the second (P, 4).
+    overlap_joints: np.ndarray = None
+    overlap_limits: np.ndarray = None
 
     @property
     def count(self):
@@ -382,7 +386,7 @@ class _DriverTable:
         limits = np.zeros((n_joints, 2))
         if not self.stretch:
             return np.zeros((0, 2), np.int64), sp.csr_matrix((n_points, 0)), limits, \
-                np.zeros((0, 2))
+                np.zeros((0, 2)), (np.zeros((0, 2), np.int64), np.zeros((0, 4)))
         pts, drv, w, jnt, bend = (np.concatenate(x) for x in zip(*self.stretch, strict=True))
         # Per joint: the largest h' and h' |l| of its band faces (bounds of the squeeze),
         # and each link's 4 values w [h', h' l] (by column: contiguous, 3x faster).
@@ -397,6 +401,7 @@ class _DriverTable:
         lever = slope * np.sqrt(squared)  # h' |l|
         np.maximum.at(limits[:, 0], jnt, slope)  # h' > 0 on every link (link_stretch)
         np.maximum.at(limits[:, 1], jnt, lever)
+        overlaps = _overlap_limits(pts, jnt, slope, lever, n_joints)
         drv = driver_id[drv]
         # Pairs sorted by joint, then driver (the deformer's): one integer key per pair.
         span = int(drv.max()) + 1
@@ -405,7 +410,8 @@ class _DriverTable:
         # Per pair: its points' weighted sum of h' and of weights (_power_slopes).
         pair_slope = np.stack([np.bincount(back, w * slope, len(pairs)),
                                np.bincount(back, w, len(pairs))], axis=1)
-        return pairs, _term_rows(pts, back, values, n_points, len(pairs)), limits, pair_slope
+        return pairs, _term_rows(pts, back, values, n_points, len(pairs)), limits, \
+            pair_slope, overlaps
 
     def drivers(self, n_points, joints, samples, quantised):
         steps = max([b[3].shape[1] for b in self.blocks], default=0)
@@ -442,8 +448,8 @@ class _DriverTable:
              (np.concatenate(self.rows), driver_id[np.concatenate(self.cols)])),
             shape=(n_points, len(first)))
         weights.eliminate_zeros()
-        pairs, stretch_weights, limits, slope = self._stretch_terms(n_points, joints.count,
-                                                                    driver_id)
+        pairs, stretch_weights, limits, slope, overlaps = self._stretch_terms(
+            n_points, joints.count, driver_id)
         plan = dataclasses.replace(
             plan, chain_node=plan.chain_node[first],
             power_slope=_power_slopes(len(plan.power_joint), plan.power_h_face, pairs, slope,
@@ -451,7 +457,37 @@ class _DriverTable:
         return Drivers(base[first], base_joint[first], base_twist[first],
                        *(a[first] for a in packed), pivot[first], joints.parent,
                        joints.child, weights, samples.radius, samples.width,
-                       pairs[:, 0].copy(), pairs[:, 1].copy(), stretch_weights, plan, limits)
+                       pairs[:, 0].copy(), pairs[:, 1].copy(), stretch_weights, plan, limits,
+                       *overlaps)
+
+
+def _overlap_limits(points, joints, slope, lever, n_joints):
+    """Pairs of joints whose bands stretch the same points, (P, 2) with the first < second,
+    and over those points the largest h' and h'|l| of each (P, 4): bounds of the two joints'
+    squeezes added up there (_stretch_share)."""
+    key, back = _unique_ints(points * n_joints + joints)  # one entry per (point, joint)
+    top = np.zeros((len(key), 2))
+    np.maximum.at(top[:, 0], back, slope)
+    np.maximum.at(top[:, 1], back, lever)
+    point, joint = key // n_joints, key % n_joints  # sorted by point, then joint
+    found = []
+    for offset in range(1, 4):  # up to 4 bands on one point
+        a = np.arange(len(key) - offset)
+        same = point[a] == point[a + offset]
+        if not same.any():
+            break
+        a = a[same]
+        found.append((joint[a], joint[a + offset], top[a], top[a + offset]))
+    if not found:
+        return np.zeros((0, 2), np.int64), np.zeros((0, 4))
+    first, second, top_first, top_second = (np.concatenate(x) for x in zip(*found,
+                                                                            strict=True))
+    pair, back = _unique_ints(first * n_joints + second)
+    out = np.zeros((len(pair), 4))
+    for c, values in enumerate((top_first[:, 0], top_first[:, 1], top_second[:, 0],
+                                top_second[:, 1])):
+        np.maximum.at(out[:, c], back, values)
+    return np.stack([pair // n_joints, pair % n_joints], axis=1), out
 
 
 def _term_rows(rows, pairs, values, n_rows, n_pairs):
@@ -906,7 +942,7 @@ def driver_transforms(skeleton, transforms, drivers, settings):
         g_rot, g_stretch = polar(g[:, :3, :3])
         g_quat = quat_from_matrix(g_rot)
         if drivers.stretch_terms:
-            coef = _stretch_coefficients(settings, g_quat, drivers.stretch_limits)
+            coef = _stretch_coefficients(settings, g_quat, drivers)
     # The limb's rest direction d_j at each joint (the bend stretch's and widening's axis).
     limb = bandlib.limb_direction(skeleton, jp, jc) if drivers.stretch_terms else None
     if len(plan.step_power):
@@ -1008,22 +1044,36 @@ def _stretched_axes(drivers, chains, limb):
 SQUEEZE_FLOOR = 0.3
 
 
-def _stretch_share(alpha, angle, mu, limits):
+def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits=None):
     """(J,) the bend stretch's share per joint this frame: `alpha`, less where the band's
     most squeezed face would shrink along the limb below SQUEEZE_FLOOR (σ = 1 + α h'(2μ − Δ n·l)
     >= 1 + α (2μ max h' − Δ max h'|l|)): a bend too strong for its band then rounds instead of
     turning the inside of the bend inside out. (Capping only the bending term, −Δ n·l, lost
-    volume: the tube at 135° kept 0.64.)"""
+    volume: the tube at 135° kept 0.64.) Where two joints' bands share points (both ends of a
+    short bone), their squeezes add up there: both shares shrink until the sum keeps
+    SQUEEZE_FLOOR (a curled finger folded 28 edges without this)."""
     worst = 2.0 * mu * limits[:, 0] - angle * limits[:, 1]  # <= 0
     cap = np.where(worst < 0, (1.0 - SQUEEZE_FLOOR) / np.maximum(-worst, 1e-12), np.inf)
-    return np.minimum(alpha, cap)
+    share = np.minimum(alpha, cap)
+    if overlap_joints is None or not len(overlap_joints):
+        return share
+    a, b = overlap_joints[:, 0], overlap_joints[:, 1]
+    squeeze = share[a] * (2.0 * mu[a] * overlap_limits[:, 0] - angle[a] * overlap_limits[:, 1]) \
+        + share[b] * (2.0 * mu[b] * overlap_limits[:, 2] - angle[b] * overlap_limits[:, 3])
+    scale = np.where(squeeze < -(1.0 - SQUEEZE_FLOOR),
+                     (1.0 - SQUEEZE_FLOOR) / np.maximum(-squeeze, 1e-12), 1.0)
+    joint_scale = np.ones(len(share))
+    np.minimum.at(joint_scale, a, scale)
+    np.minimum.at(joint_scale, b, scale)
+    return share * joint_scale
 
 
-def _stretch_coefficients(settings, g_quat, limits):
+def _stretch_coefficients(settings, g_quat, drivers):
     """(J, 4) each joint's c_j = (2αμ_j, −αΔ_j n_j) (driver_transforms), α the share of
     _stretch_share."""
     angle, axis, mu = _bend_parameters(g_quat)
-    share = _stretch_share(settings.bend_stretch, angle, mu, limits)
+    share = _stretch_share(settings.bend_stretch, angle, mu, drivers.stretch_limits,
+                           drivers.overlap_joints, drivers.overlap_limits)
     return share[:, None] * np.concatenate([2.0 * mu[:, None], -angle[:, None] * axis], axis=1)
 
 

@@ -89,7 +89,8 @@ def _reference_points(d, transforms):
     slopes = coef = None
     if dr.stretch_terms:
         angle, axis, mu = tg._bend_parameters(quat)
-        alpha = tg._stretch_share(settings.bend_stretch, angle, mu, dr.stretch_limits)[:, None]
+        alpha = tg._stretch_share(settings.bend_stretch, angle, mu, dr.stretch_limits,
+                                  dr.overlap_joints, dr.overlap_limits)[:, None]
         coef = np.concatenate([2 * alpha * mu[:, None], -alpha * angle[:, None] * axis], 1)
         if settings.bend_volume > 0:
             slopes = _slopes(dr, settings.levels is not None and settings.blend_map != "bone")

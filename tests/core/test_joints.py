@@ -61,6 +61,10 @@ def test_the_quadruped_is_one_closed_skin(quadruped):
     pairs = metrics.edge_face_pairs(c.triangles)
     assert 2 * len(pairs) == 3 * len(c.triangles)  # every edge has two faces
     assert metrics.volume(c.vertices, c.triangles) > 0  # outward normals
+    # Consistently wound: each directed edge once (shapes.surface_nets turned its y faces
+    # inward once, and the volume summed flipped faces: 0.755 instead of 1.212).
+    directed = c.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    assert len(np.unique(directed, axis=0)) == len(directed)
     chest = c.names.index("chest")
     assert np.count_nonzero(c.skeleton.parents == chest) >= 3
     lengths = dict(zip(c.names, c.skeleton.lengths, strict=True))
@@ -285,3 +289,32 @@ def test_a_band_holds_only_its_joints_own_bones():
     assert by_joint[(1, 3)] >= {1, 3}
     assert 2 not in by_joint[(1, 3)]
     assert by_joint[(0, 1)] >= {0, 1, 2}
+
+
+def test_two_bends_at_the_ends_of_a_short_bone_keep_the_floor_together(monkeypatch):
+    """A short bone (2.4 radii) bent 90° at both ends, as a curled finger or a U: its two
+    joints' bands share its faces, where their squeezes add up. Both shares shrink until the
+    sum keeps SQUEEZE_FLOOR (targets._stretch_share); capped per joint only, the inside of the
+    U folds."""
+    from simplex_deform.core import targets
+
+    v, t = shapes.tube(rings=52, sides=16, radius=0.25, length=2.6)
+    sk = Skeleton(np.array([[0, 0, 0], [0, 0, 1.0], [0, 0, 1.6]]),
+                  np.array([[0, 0, 1.0], [0, 0, 1.6], [0, 0, 2.6]]), np.array([-1, 0, 1]))
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    first = joint_rotation(3, 1, X, 90.0, (0, 0, 1.0))
+    second = joint_rotation(3, 2, X, 90.0, (0, 0, 1.6))
+    pose = np.einsum("bij,bjk->bik", first[:, :, :3], second[:, :, :3])
+    pose = np.concatenate([pose, (np.einsum("bij,bj->bi", first[:, :, :3], second[:, :, 3])
+                                  + first[:, :, 3])[:, :, None]], axis=2)
+    ours = bind(v, t, owner, sk, **DEFAULTS)
+    assert len(ours.drivers.overlap_joints) == 1  # the two joints' bands meet on bone 1
+    built = targets._overlap_limits
+    monkeypatch.setattr(targets, "_overlap_limits",
+                        lambda *a: (np.zeros((0, 2), np.int64), np.zeros((0, 4))))
+    per_joint = bind(v, t, owner, sk, **DEFAULTS).deform(pose)
+    monkeypatch.setattr(targets, "_overlap_limits", built)
+    x = ours.deform(pose)
+    assert metrics.fold_overs(v, per_joint, t) > 0  # the squeezes added up fold the inside
+    assert metrics.fold_overs(v, x, t) == 0
+    assert metrics.area_ratios(v, x, t).min() > 0
