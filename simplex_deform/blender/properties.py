@@ -13,6 +13,13 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+from ..core.targets import (
+    DEFAULT_BEND_STRETCH,
+    DEFAULT_BEND_VOLUME,
+    DEFAULT_JOINT_BLEND,
+    DEFAULT_TWIST,
+)
+
 # A file path that may be relative to the .blend ("//"): an option Blender 4.2 does not have
 # (there every path may be), detected by the property flag that comes with it.
 _BLEND_RELATIVE = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
@@ -106,7 +113,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     twist: BoolProperty(
         update=_rebind,
-        name="Twist Spreading", default=True,
+        name="Twist Spreading", default=DEFAULT_TWIST,
         description="Spread each bone's twist along it instead of at its head (no candy wrapper)",
     )
     band: EnumProperty(
@@ -131,13 +138,14 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     limb_blend: FloatProperty(
         update=_rebind,
-        name="Limb Blend", min=0.0, max=4.0, default=2.5,
+        name="Limb Blend", min=0.0, max=4.0, default=DEFAULT_JOINT_BLEND,
         description="Joint Band Limb Radius: half-width of the blend band at each joint, in "
                     "radii of the limb there (0 = the paper's hard boundaries)",
     )
     bend_stretch: FloatProperty(
         update=_rebind,
-        name="Bend Stretch", min=0.0, max=1.0, default=0.8, subtype="FACTOR",
+        name="Bend Stretch", min=0.0, max=1.0, default=DEFAULT_BEND_STRETCH,
+        subtype="FACTOR",
         description="Joint Band Limb Radius: how much of a bent limb's stretch the band takes "
                     "(inside of a bend shortened, outside lengthened) so that the limb's end "
                     "lands on its bone: 1 lands it, 0 lets a wide band round the bend and carry "
@@ -145,7 +153,8 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     bend_volume: FloatProperty(
         update=_rebind,
-        name="Bend Volume", min=0.0, max=1.0, default=1.0, subtype="FACTOR",
+        name="Bend Volume", min=0.0, max=1.0, default=DEFAULT_BEND_VOLUME,
+        subtype="FACTOR",
         description="Joint Band Limb Radius: how much of the volume the bend stretch takes "
                     "(the band shortened along the limb) the band gives back by widening the "
                     "limb there: 1 keeps it, 0 lets a bent limb thin at the joint",

@@ -50,11 +50,11 @@ BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
 # The extension's defaults, chosen with `bench --quality` and the real-character tests (README,
 # "Defaults and why"): twist spreading on, the limb band 2.5 limb radii on each side of every
-# joint, 0.8 of the bend stretch, the volume it takes given back.
+# joint, 0.8 of the bend stretch, three quarters of the volume it takes given back.
 DEFAULT_TWIST = True
 DEFAULT_JOINT_BLEND = 2.5  # the limb band's half-width in radii
 DEFAULT_BEND_STRETCH = 0.8
-DEFAULT_BEND_VOLUME = 1.0
+DEFAULT_BEND_VOLUME = 0.75
 LIMB_BLEND_MAX = 4.0  # joint_blend with band="limb": the half-width in local radii
 BONE_BLEND_MAX = 0.5  # band="bone" (legacy): a fraction of the bone length
 
