@@ -471,7 +471,7 @@ def _overlap_limits(points, joints, slope, lever, n_joints):
     np.maximum.at(top[:, 1], back, lever)
     point, joint = key // n_joints, key % n_joints  # sorted by point, then joint
     found = []
-    for offset in range(1, 4):  # up to 4 bands on one point
+    for offset in range(1, len(key)):  # the k-th next entry of the same point: every pair
         a = np.arange(len(key) - offset)
         same = point[a] == point[a + offset]
         if not same.any():
