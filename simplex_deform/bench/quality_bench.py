@@ -4,8 +4,9 @@ same mesh, same pose (DESIGN.md §3). Needs the bpy module.
 
 Rows: a two-bone tube and RiggedSimple (bends, twists), a procedural quadruped (core/shapes.py:
 thick body, a short ankle bone between long ones, joints with three and four children, bends
-of 60–120° at several joints at once), the animations of CesiumMan, Fox and RiggedFigure, and
-RobotExpressive's skinned hands. Simplex Deform is bound through `core.deformer.bind` on the
+of 60–120° at several joints at once), a procedural finger (short phalanges curled up to 90° at
+every joint), the animations of CesiumMan, Fox and RiggedFigure, and RobotExpressive's skinned
+hands. Simplex Deform is bound through `core.deformer.bind` on the
 arrays the extension reads (blender/inputs.py), with ownership from the rig's weights (DESIGN.md
 §1.4), so every variant (also ones the UI does not offer, like the legacy band) is measured the
 same way.
@@ -379,21 +380,21 @@ def set_pose(arm, bone, kind, degrees, segment_axis):
     bpy.context.view_layer.update()
 
 
-def quadruped_objects():
-    """The procedural quadruped (core/shapes.quadruped) as a Blender mesh with its weights as
-    vertex groups, an Armature modifier, and an armature of its bones."""
+def creature_objects(creature, name):
+    """A procedural creature (core/shapes.capsule_creature) as a Blender mesh with its weights
+    as vertex groups, an Armature modifier, and an armature of its bones."""
     import bpy
 
     bpy.ops.wm.read_homefile(use_empty=True)
-    c = shapes.quadruped()
-    mesh = bpy.data.meshes.new("Quadruped")
+    c = creature
+    mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(c.vertices.tolist(), [], c.triangles.tolist())
     mesh.update()
-    obj, arm, data = _mesh_and_rig_in_edit_mode("Quadruped", mesh)
+    obj, arm, data = _mesh_and_rig_in_edit_mode(name, mesh)
     sk = c.skeleton
     edit = []
-    for b, name in enumerate(c.names):
-        eb = data.edit_bones.new(name)
+    for b, bone in enumerate(c.names):
+        eb = data.edit_bones.new(bone)
         eb.head, eb.tail = sk.heads[b].tolist(), sk.tails[b].tolist()
         p = sk.parents[b]
         if p >= 0:
@@ -401,13 +402,19 @@ def quadruped_objects():
             eb.use_connect = bool(np.allclose(sk.heads[b], sk.tails[p]))
         edit.append(eb)
     bpy.ops.object.mode_set(mode="OBJECT")
-    for b, name in enumerate(c.names):
-        group = obj.vertex_groups.new(name=name)
+    for b, bone in enumerate(c.names):
+        group = obj.vertex_groups.new(name=bone)
         for v in np.nonzero(c.weights[:, b] > 0)[0]:  # bench setup, not a hot path
             group.add([int(v)], float(c.weights[v, b]), "REPLACE")
     mod = obj.modifiers.new("Armature", "ARMATURE")
     mod.object = arm
-    return obj, arm, c
+    return obj, arm
+
+
+def quadruped_objects():
+    """The procedural quadruped (core/shapes.quadruped) as creature_objects, and the creature."""
+    c = shapes.quadruped()
+    return (*creature_objects(c, "Quadruped"), c)
 
 
 def set_creature_pose(arm, creature, pose):
@@ -448,19 +455,28 @@ def run_poses(data_dir, out_dir, method_names, say):
     return rows
 
 
-def run_quadruped(out_dir, method_names, say):
-    say("quadruped:")
-    obj, arm, creature = quadruped_objects()
+CREATURES = {  # case: (build, picture pose or None, view direction)
+    "quadruped": (shapes.quadruped, "stride", (-1.0, -0.35, -0.1)),
+    "finger": (shapes.finger, None, (-1.0, 0.0, 0.0)),
+}
+
+
+def run_creature(name, out_dir, method_names, say):
+    """The rows of one procedural creature (CREATURES) in every one of its poses."""
+    say(f"{name}:")
+    build, picture, direction = CREATURES[name]
+    creature = build()
+    obj, arm = creature_objects(creature, name.capitalize())
     case = Case(obj, arm)
-    groups = [(name, [lambda p=p: set_creature_pose(arm, creature, p)], None)
-              for name, p in creature.poses.items()]
+    groups = [(pose, [lambda p=p: set_creature_pose(arm, creature, p)], None)
+              for pose, p in creature.poses.items()]
     rows = evaluate(case, groups, method_names, say)
     for row in rows:
-        row["case"] = "quadruped"
-    if out_dir:
-        path = os.path.join(out_dir, "quality_quadruped.png")
-        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses["stride"]),
-                 path, direction=(-1.0, -0.35, -0.1))
+        row["case"] = name
+    if out_dir and picture:
+        path = os.path.join(out_dir, f"quality_{name}.png")
+        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[picture]),
+                 path, direction=direction)
         say(f"picture: {path}")
     return rows
 
@@ -648,15 +664,16 @@ def check_defaults(rows):
 
 
 def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
-    """only: a subset of "poses", "quadruped", "animations" (None: all)."""
+    """only: a subset of "poses", "quadruped", "finger", "animations" (None: all)."""
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     names = methods()
     rows = []
     if only is None or "poses" in only:
         rows += run_poses(data_dir, out_dir, names, say)
-    if only is None or "quadruped" in only:
-        rows += run_quadruped(out_dir, names, say)
+    for name in CREATURES:
+        if only is None or name in only:
+            rows += run_creature(name, out_dir, names, say)
     if only is None or "animations" in only:
         rows += run_animations(data_dir, out_dir, names, say)
     for r in rows:

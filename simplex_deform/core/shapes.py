@@ -150,15 +150,52 @@ class Creature:
 
 
 def _capsule_sdf(points, a, b, r):
-    return segment_distance(points, a, b) - r
+    """Signed distance to a capsule from a to b, radius r, or (r_a, r_b) tapering along it."""
+    if np.ndim(r) == 0:
+        return segment_distance(points, a, b) - r
+    axis = b - a
+    s = np.clip((points - a) @ axis / (axis @ axis), 0.0, 1.0)
+    return np.linalg.norm(points - (a + s[:, None] * axis), axis=1) - (r[0] + s * (r[1] - r[0]))
+
+
+def capsule_creature(bones, poses, cell, blend, pad):
+    """A Creature of one closed skin: surface nets (`cell`) of a smooth union (`blend` radius)
+    of capsules, bones [(name, parent name, head, tail, radius or (r_head, r_tail))], the box
+    `pad` past the bones; weights fall off with the distance to each bone (inverse sixth
+    power, four largest kept), as a skinning tool would give."""
+    names = [b[0] for b in bones]
+    heads = np.array([b[2] for b in bones], dtype=float)
+    tails = np.array([b[3] for b in bones], dtype=float)
+    parents = np.array([names.index(b[1]) if b[1] else -1 for b in bones])
+    radii = [b[4] for b in bones]
+
+    def sdf(p):
+        d = np.stack([_capsule_sdf(p, h, t, r) for h, t, r in zip(heads, tails, radii,
+                                                                   strict=True)], axis=1)
+        # Polynomial smooth minimum over all capsules (exponential form, stable).
+        m = d.min(axis=1, keepdims=True)
+        return (m[:, 0] - blend * np.log(np.exp(-(d - m) / blend).sum(axis=1)))
+
+    lo = np.minimum(heads, tails).min(axis=0) - pad
+    hi = np.maximum(heads, tails).max(axis=0) + pad
+    vertices, triangles = surface_nets(sdf, lo, hi, cell)
+    skeleton = Skeleton(heads, tails, parents)
+    dist = np.stack([segment_distance(vertices, h, t) for h, t in zip(heads, tails,
+                                                                      strict=True)], axis=1)
+    w = np.maximum(dist, 1e-6) ** -6.0
+    keep = np.argsort(-w, axis=1)[:, :4]
+    mask = np.zeros_like(w, bool)
+    np.put_along_axis(mask, keep, True, axis=1)
+    w = np.where(mask, w, 0.0)
+    w /= w.sum(axis=1, keepdims=True)
+    return Creature(vertices, triangles, skeleton, names, w, poses)
 
 
 def quadruped(cell=0.05):
     """A thick-bodied quadruped (DESIGN.md §1.2's held-out case, rebuilt): long thigh and shin
     bones with a short ankle bone between the shin and a long foot; the chest joint has three
-    children (neck and both front legs), the pelvis four (spine, hind legs, tail). One closed
-    skin (surface nets of a smooth union of capsules); weights fall off with the distance to
-    each bone (inverse sixth power, four largest kept), as a skinning tool would give."""
+    children (neck and both front legs), the pelvis four (spine, hind legs, tail)
+    (capsule_creature)."""
     bones = []  # (name, parent name, head, tail, radius)
 
     def add(name, parent, head, tail, radius):
@@ -181,32 +218,6 @@ def quadruped(cell=0.05):
             add(f"{leg}_shin.{side}", f"{leg}_thigh.{side}", knee, ankle, 0.1)
             add(f"{leg}_ankle.{side}", f"{leg}_shin.{side}", ankle, heel, 0.09)
             add(f"{leg}_foot.{side}", f"{leg}_ankle.{side}", heel, toe, 0.07)
-    names = [b[0] for b in bones]
-    heads = np.array([b[2] for b in bones])
-    tails = np.array([b[3] for b in bones])
-    parents = np.array([names.index(b[1]) if b[1] else -1 for b in bones])
-    radii = np.array([b[4] for b in bones])
-    k = 0.06  # smooth-union blend radius
-
-    def sdf(p):
-        d = np.stack([_capsule_sdf(p, h, t, r) for h, t, r in zip(heads, tails, radii,
-                                                                   strict=True)], axis=1)
-        # Polynomial smooth minimum over all capsules (exponential form, stable).
-        m = d.min(axis=1, keepdims=True)
-        return (m[:, 0] - k * np.log(np.exp(-(d - m) / k).sum(axis=1)))
-
-    lo = np.minimum(heads, tails).min(axis=0) - 0.5
-    hi = np.maximum(heads, tails).max(axis=0) + 0.5
-    vertices, triangles = surface_nets(sdf, lo, hi, cell)
-    skeleton = Skeleton(heads, tails, parents)
-    dist = np.stack([segment_distance(vertices, h, t) for h, t in zip(heads, tails,
-                                                                      strict=True)], axis=1)
-    w = np.maximum(dist, 1e-6) ** -6.0
-    keep = np.argsort(-w, axis=1)[:, :4]
-    mask = np.zeros_like(w, bool)
-    np.put_along_axis(mask, keep, True, axis=1)
-    w = np.where(mask, w, 0.0)
-    w /= w.sum(axis=1, keepdims=True)
     x = (1.0, 0.0, 0.0)
     poses = {
         "ankles 90°": {f"{leg}_ankle.{s}": (x, 90.0) for leg in ("hind", "fore")
@@ -224,20 +235,43 @@ def quadruped(cell=0.05):
                    "hind_shin.R": (x, 90.0), "hind_ankle.R": (x, -120.0),
                    "neck": (x, 45.0), "head": (x, -60.0), "chest": (x, -30.0)},
     }
-    return Creature(vertices, triangles, skeleton, names, w, poses)
+    return capsule_creature(bones, poses, cell, blend=0.06, pad=0.5)
+
+
+def finger(cell=0.02):
+    """A finger on a palm stub: metacarpal 0.8 long, phalanges 0.55 / 0.32 / 0.25 (2 to 3.6
+    of their radii, 0.15 tapering to 0.11): short bones whose two joints' bands overlap, curled
+    90° at every joint into a fist (capsule_creature)."""
+    bones = [("palm", None, (0, 0, 0), (0, 0.8, 0), (0.15, 0.15)),
+             ("proximal", "palm", (0, 0.8, 0), (0, 1.35, 0), (0.15, 0.135)),
+             ("middle", "proximal", (0, 1.35, 0), (0, 1.67, 0), (0.135, 0.125)),
+             ("distal", "middle", (0, 1.67, 0), (0, 1.92, 0), (0.125, 0.11))]
+    x, z = (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+    curl = ("proximal", "middle", "distal")
+    poses = {
+        "45° each": {b: (x, -45.0) for b in curl},
+        "fist 90° each": {b: (x, -90.0) for b in curl},
+        "hook 0/90/90": {"middle": (x, -90.0), "distal": (x, -90.0)},
+        "90/60/30 + spread 20°": {"proximal": [(z, 20.0), (x, -90.0)], "middle": (x, -60.0),
+                                  "distal": (x, -30.0)},
+    }
+    return capsule_creature(bones, poses, cell, blend=0.03, pad=0.15 + 4 * cell)
 
 
 def pose_transforms(skeleton, names, pose):
-    """(B, 3, 4) rest-to-pose transforms: each named bone turns by (axis, degrees) about its
-    rest head, in its parent's posed frame; children follow."""
+    """(B, 3, 4) rest-to-pose transforms: each named bone turns by (axis, degrees), or a list
+    of them (R = R_1 R_2 ...), about its rest head, in its parent's posed frame; children
+    follow."""
     from .rotations import axis_angle_matrix
 
     count = skeleton.count
     out = np.zeros((count, 3, 4))
     order = np.argsort(_depths(skeleton.parents), kind="stable")
     for b in order:  # per bone, not per vertex
-        axis, deg = pose.get(names[b], ((1.0, 0.0, 0.0), 0.0))
-        r = axis_angle_matrix(np.asarray(axis, float), np.radians(deg))
+        turns = pose.get(names[b], [])
+        r = np.eye(3)
+        for axis, deg in [turns] if isinstance(turns, tuple) else turns:
+            r = r @ axis_angle_matrix(np.asarray(axis, float), np.radians(deg))
         h = skeleton.heads[b]
         local = np.concatenate([r, (h - r @ h)[:, None]], axis=1)
         p = skeleton.parents[b]

@@ -318,3 +318,19 @@ def test_two_bends_at_the_ends_of_a_short_bone_keep_the_floor_together(monkeypat
     assert metrics.fold_overs(v, per_joint, t) > 0  # the squeezes added up fold the inside
     assert metrics.fold_overs(v, x, t) == 0
     assert metrics.area_ratios(v, x, t).min() > 0
+
+
+@pytest.mark.parametrize("pose", ["fist 90° each", "hook 0/90/90"])
+def test_a_finger_curled_at_every_joint_folds_no_more_than_lbs(pose):
+    """Short phalanges (2–3.6 radii) curled 90° at each joint: both joints' bands cover a
+    phalanx, so the bend stretch keeps the squeeze floor over their sum (with the floor per
+    joint only the fist folded 28 edges where LBS folds none)."""
+    c = shapes.finger()
+    owner = np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)
+    transforms = shapes.pose_transforms(c.skeleton, c.names, c.poses[pose])
+    lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
+    x = bind(c.vertices, c.triangles, owner, c.skeleton, **DEFAULTS).deform(transforms)
+    assert _folds(c, x) <= _folds(c, lbs)
+    assert metrics.distortion(c.vertices, x, c.triangles) < \
+        metrics.distortion(c.vertices, lbs, c.triangles)
+    assert metrics.area_ratios(c.vertices, x, c.triangles).min() > 0
