@@ -122,7 +122,7 @@ def parser():
                        help=f"folder of the glTF rigs (default: {DEFAULT_DATA})")
     bench.add_argument("--out", default="out", help="folder for pictures (default: out)")
     bench.add_argument("--json", default=None,
-                       help="also write the rows to this JSON file (--core, --quality, --blender)")
+                       help="also write the rows to this JSON file")
 
     package = commands.add_parser("package", help="build one extension zip per platform")
     package.add_argument("--out", required=True, help="folder for the zips")
@@ -238,7 +238,9 @@ def run_bench(args):
             if args.segmentation:
                 from .bench import segmentation_bench
 
-                segmentation_bench.main(data, out_dir=args.out, say=say)
+                rows = segmentation_bench.main(data, out_dir=args.out, say=say)
+                if args.json:
+                    _write_rows(args.json, rows)
             elif args.quality:
                 from .bench import quality_bench
 
