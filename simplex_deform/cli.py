@@ -8,6 +8,7 @@ import os
 import sys
 
 from .core.errors import CommandError, SimplexDeformError
+from .core.targets import DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME, DEFAULT_JOINT_BLEND
 
 DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a checkout)
 
@@ -79,13 +80,15 @@ def parser():
                       help="joint bands by limb radius (default) or by bone length")
     bind.add_argument("--limb-blend", type=in_range("limb_blend"),
                       help="--band limb: the band's half-width in limb radii, 0 to 4 "
-                           "(default 2.5; 0 = the paper's hard boundaries)")
+                           f"(default {DEFAULT_JOINT_BLEND:g}; 0 = the paper's hard boundaries)")
     bind.add_argument("--bend-stretch", type=in_range("bend_stretch"),
                       help="--band limb: the share of a bent limb's stretch the band takes, "
-                           "0 to 1 (default 0.8; 1 lands limb ends on their bones)")
+                           f"0 to 1 (default {DEFAULT_BEND_STRETCH:g}; 1 lands limb ends on "
+                           "their bones)")
     bind.add_argument("--bend-volume", type=in_range("bend_volume"),
                       help="--band limb: the share of the volume the bend stretch takes that "
-                           "the band gives back by widening the limb, 0 to 1 (default 1)")
+                           "the band gives back by widening the limb, 0 to 1 "
+                           f"(default {DEFAULT_BEND_VOLUME:g}; 1 keeps it all)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
     bake = commands.add_parser("bake", parents=[chatty],

@@ -61,7 +61,8 @@ class BindSummary:
 
     def line(self):
         pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
-        text = (f"bound '{self.name}': {self.faces} faces, {self.bones} bones, "
+        bones = "1 bone" if self.bones == 1 else f"{self.bones} bones"
+        text = (f"bound '{self.name}': {self.faces} faces, {bones}, "
                 f"{pieces} ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
         if self.ownership:
             text += f"; owners: {self.ownership}"
@@ -82,6 +83,7 @@ def bind_object(obj, progress=None, record_rest=False):
     t0 = time.perf_counter()
     check_bindable(obj)
     s = obj.simplex_deform
+    adopt_modifier_armature(obj)
     arm = s.armature
     summary = BindSummary(obj.name)
     mesh = inputs.read_mesh(obj)  # read once for ownership, the bind and the skeleton
@@ -323,6 +325,7 @@ def segment(obj, progress=None):
     """Compute and store which bone owns each face (faces assigned by hand are kept)."""
     check_bindable(obj)
     s = obj.simplex_deform
+    adopt_modifier_armature(obj)
     if s.armature is None:
         raise BindError("set an armature first")
     report = ownership.assign(obj, s.armature, s.ownership, s.delta, progress)
@@ -332,6 +335,16 @@ def segment(obj, progress=None):
 
 
 # ---- which meshes an armature drives --------------------------------------------------------
+
+def adopt_modifier_armature(obj):
+    """No armature set: take the one the mesh's Armature modifier uses (as imported), if any."""
+    s = obj.simplex_deform
+    if s.armature is None:
+        found = next((m.object for m in obj.modifiers if m.type == "ARMATURE"
+                      and m.object is not None and m.object.type == "ARMATURE"), None)
+        if found is not None:
+            s.armature = found
+
 
 def deforming_armature(obj):
     """The armature of obj's first Armature modifier, else its armature parent, else None."""

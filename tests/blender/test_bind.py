@@ -91,6 +91,17 @@ def test_several_meshes_follow_one_armature(empty_scene):
     assert np.abs(a - b).max() < 1e-6 * size
 
 
+def test_bind_takes_the_armature_of_the_mesh_s_armature_modifier(empty_scene):
+    """An imported mesh keeps its Armature modifier: Bind with no armature chosen uses that
+    modifier's armature (the panel's field is filled in), and the mesh follows it."""
+    obj, arm = import_rig("RiggedSimple")
+    assert obj.simplex_deform.armature is None
+    assert bind(obj) == {"FINISHED"}
+    assert obj.simplex_deform.armature == arm
+    bpy.context.scene.frame_set(20)
+    assert np.abs(evaluated_positions(obj) - rest_positions(obj)).max() > 0.5
+
+
 def test_posing_a_bone_updates_the_mesh_live(empty_scene):
     obj, arm = import_rig("RiggedSimple")
     assert bind(obj, arm) == {"FINISHED"}
