@@ -5,7 +5,8 @@ same mesh, same pose (DESIGN.md §3). Needs the bpy module.
 Rows: a two-bone tube and RiggedSimple (bends, twists), a procedural quadruped (core/shapes.py:
 thick body, a short ankle bone between long ones, joints with three and four children, bends
 of 60–120° at several joints at once), a procedural finger (short phalanges curled up to 90° at
-every joint), the animations of CesiumMan, Fox and RiggedFigure, and RobotExpressive's skinned
+every joint) and five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod,
+U tube), the animations of CesiumMan, Fox and RiggedFigure, and RobotExpressive's skinned
 hands. Simplex Deform is bound through `core.deformer.bind` on the
 arrays the extension reads (blender/inputs.py), with ownership from the rig's weights (DESIGN.md
 §1.4), so every variant (also ones the UI does not offer, like the legacy band) is measured the
@@ -458,6 +459,12 @@ def run_poses(data_dir, out_dir, method_names, say):
 CREATURES = {  # case: (build, picture pose or None, view direction)
     "quadruped": (shapes.quadruped, "stride", (-1.0, -0.35, -0.1)),
     "finger": (shapes.finger, None, (-1.0, 0.0, 0.0)),
+    # From the held-out study (README, Quality): rigs the defaults were not chosen on.
+    "snake": (shapes.snake, None, (-1.0, 0.0, 0.0)),
+    "thick limb": (shapes.thick_limb, None, (-1.0, 0.0, 0.0)),
+    "arm": (shapes.arm, None, (0.0, -1.0, 0.0)),
+    "hexapod": (shapes.hexapod, None, (-1.0, -0.35, -0.1)),
+    "U tube": (shapes.u_tube, None, (-1.0, 0.0, 0.0)),
 }
 
 
@@ -466,7 +473,7 @@ def run_creature(name, out_dir, method_names, say):
     say(f"{name}:")
     build, picture, direction = CREATURES[name]
     creature = build()
-    obj, arm = creature_objects(creature, name.capitalize())
+    obj, arm = creature_objects(creature, name.title().replace(" ", ""))
     case = Case(obj, arm)
     groups = [(pose, [lambda p=p: set_creature_pose(arm, creature, p)], None)
               for pose, p in creature.poses.items()]
@@ -664,7 +671,7 @@ def check_defaults(rows):
 
 
 def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
-    """only: a subset of "poses", "quadruped", "finger", "animations" (None: all)."""
+    """only: a subset of "poses", "animations" and CREATURES' names (None: all)."""
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     names = methods()

@@ -161,8 +161,7 @@ def _capsule_sdf(points, a, b, r):
 def capsule_creature(bones, poses, cell, blend, pad):
     """A Creature of one closed skin: surface nets (`cell`) of a smooth union (`blend` radius)
     of capsules, bones [(name, parent name, head, tail, radius or (r_head, r_tail))], the box
-    `pad` past the bones; weights fall off with the distance to each bone (inverse sixth
-    power, four largest kept), as a skinning tool would give."""
+    `pad` past the bones; weights by distance_weights."""
     names = [b[0] for b in bones]
     heads = np.array([b[2] for b in bones], dtype=float)
     tails = np.array([b[3] for b in bones], dtype=float)
@@ -180,15 +179,22 @@ def capsule_creature(bones, poses, cell, blend, pad):
     hi = np.maximum(heads, tails).max(axis=0) + pad
     vertices, triangles = surface_nets(sdf, lo, hi, cell)
     skeleton = Skeleton(heads, tails, parents)
-    dist = np.stack([segment_distance(vertices, h, t) for h, t in zip(heads, tails,
+    return Creature(vertices, triangles, skeleton, names, distance_weights(vertices, skeleton),
+                    poses)
+
+
+def distance_weights(vertices, skeleton):
+    """Skin weights falling off with the distance to each bone (inverse sixth power, the four
+    largest kept, rows summing to 1), as a skinning tool would give."""
+    dist = np.stack([segment_distance(vertices, h, t) for h, t in zip(skeleton.heads,
+                                                                      skeleton.tails,
                                                                       strict=True)], axis=1)
     w = np.maximum(dist, 1e-6) ** -6.0
     keep = np.argsort(-w, axis=1)[:, :4]
     mask = np.zeros_like(w, bool)
     np.put_along_axis(mask, keep, True, axis=1)
     w = np.where(mask, w, 0.0)
-    w /= w.sum(axis=1, keepdims=True)
-    return Creature(vertices, triangles, skeleton, names, w, poses)
+    return w / w.sum(axis=1, keepdims=True)
 
 
 def quadruped(cell=0.05):
@@ -256,6 +262,107 @@ def finger(cell=0.02):
                                   "distal": (x, -30.0)},
     }
     return capsule_creature(bones, poses, cell, blend=0.03, pad=0.15 + 4 * cell)
+
+
+# Rigs of a held-out study (README, Quality: the defaults were not chosen on them), now bench
+# rows: a snake of short bones, a limb thicker than its bones are long, an arm with a twisting
+# forearm, a body with a 7-child joint, a tube bent at both ends of a short middle bone.
+_X, _Y, _Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+
+
+def snake(cell=0.009):
+    """Ten bones 0.15 long, tapering radius 0.09 to 0.035, curled, S-curved and coiled."""
+    n, length = 10, 0.15
+    r = np.linspace(0.09, 0.035, n + 1)
+    bones = [(f"s{i}", f"s{i - 1}" if i else None, (0, i * length, 0),
+              (0, (i + 1) * length, 0), (float(r[i]), float(r[i + 1]))) for i in range(n)]
+    poses = {
+        "curl 25° ×9": {f"s{i}": (_X, 25.0) for i in range(1, n)},
+        "tip curl 40° ×5": {f"s{i}": (_X, 40.0) for i in range(5, n)},
+        "S-curve ±30° ×9": {f"s{i}": (_Z, 30.0 if i < 5 else -30.0) for i in range(1, n)},
+        "coil 30° ×9 + twist 20°": {f"s{i}": [(_X, 30.0), (_Y, 20.0)] for i in range(1, n)},
+    }
+    return capsule_creature(bones, poses, cell, blend=0.02, pad=0.09 + 4 * cell)
+
+
+def thick_limb(cell=0.025):
+    """Three bones 0.3 long, radius 0.32: thicker than its bones are long."""
+    length, radius = 0.3, 0.32
+    bones = [("base", None, (0, 0, 0), (0, 0, length), radius),
+             ("mid", "base", (0, 0, length), (0, 0, 2 * length), radius),
+             ("tip", "mid", (0, 0, 2 * length), (0, 0, 3 * length), 0.92 * radius)]
+    poses = {
+        "mid 60°": {"mid": (_X, 60.0)},
+        "mid 100°": {"mid": (_X, 100.0)},
+        "mid 60° + tip 60°": {"mid": (_X, 60.0), "tip": (_X, 60.0)},
+        "mid 100° + tip -60° (side)": {"mid": (_X, 100.0), "tip": (_Y, -60.0)},
+    }
+    return capsule_creature(bones, poses, cell, blend=0.04, pad=radius + 4 * cell)
+
+
+def arm(cell=0.0085):
+    """A torso stub, clavicle, upper arm, forearm and hand along +x; the forearm twists."""
+    bones = [("chest", None, (0, 0, 1.15), (0, 0, 1.5), 0.15),
+             ("clavicle", "chest", (0.03, 0, 1.42), (0.17, 0, 1.44), 0.06),
+             ("upper_arm", "clavicle", (0.17, 0, 1.44), (0.45, 0, 1.44), (0.055, 0.045)),
+             ("forearm", "upper_arm", (0.45, 0, 1.44), (0.71, 0, 1.44), (0.043, 0.032)),
+             ("hand", "forearm", (0.71, 0, 1.44), (0.80, 0, 1.44), (0.032, 0.028))]
+    poses = {
+        "forearm twist 90°": {"forearm": (_X, 90.0)},
+        "elbow 90° + twist 90°": {"forearm": [(_Z, 90.0), (_X, 90.0)]},
+        "raise 60°, elbow 120°, wrist 45°": {"upper_arm": (_Y, -60.0),
+                                             "forearm": (_Z, 120.0), "hand": (_Y, 45.0)},
+        "down 60°, elbow 90° + twist -90°, wrist 60°": {
+            "upper_arm": (_Y, 60.0), "forearm": [(_Z, 90.0), (_X, -90.0)],
+            "hand": (_Z, 60.0)},
+    }
+    return capsule_creature(bones, poses, cell, blend=0.025, pad=0.15 + 4 * cell)
+
+
+def hexapod(cell=0.011):
+    """An abdomen and a thorax with 7 children: a head and six legs of coxa, femur, tibia."""
+    bones = [("abdomen", None, (0, -0.6, 0.52), (0, -0.15, 0.5), (0.12, 0.16)),
+             ("thorax", "abdomen", (0, -0.15, 0.5), (0, 0.15, 0.5), 0.13),
+             ("head", "thorax", (0, 0.15, 0.5), (0, 0.32, 0.5), 0.09)]
+    gait, crouch, curl, swing = {}, {}, {}, {}
+    for side, sx in (("L", 1.0), ("R", -1.0)):
+        for k, y in enumerate((0.12, 0.0, -0.12)):
+            name = f"{side}{k + 1}"
+            a, b = (sx * 0.08, y, 0.5), (sx * 0.24, y * 1.6, 0.52)
+            knee, foot = (sx * 0.44, y * 2.6, 0.72), (sx * 0.64, y * 3.3, 0.14)
+            bones += [(f"coxa.{name}", "thorax", a, b, 0.045),
+                      (f"femur.{name}", f"coxa.{name}", b, knee, 0.038),
+                      (f"tibia.{name}", f"femur.{name}", knee, foot, (0.034, 0.026))]
+            out = np.array([b[0] - a[0], b[1] - a[1], 0.0])
+            lift = tuple(np.cross(out / np.linalg.norm(out), _Z).tolist())  # raises the leg
+            up = name in ("L1", "R2", "L3")
+            gait[f"femur.{name}"] = (lift, -40.0 if up else 20.0)
+            gait[f"tibia.{name}"] = (lift, 70.0 if up else -30.0)
+            gait[f"coxa.{name}"] = (_Z, 12.0 * sx if up else -12.0 * sx)
+            crouch[f"femur.{name}"] = (lift, 45.0)
+            crouch[f"tibia.{name}"] = (lift, -60.0)
+            curl[f"coxa.{name}"] = (lift, -30.0)
+            curl[f"femur.{name}"] = (lift, -60.0)
+            curl[f"tibia.{name}"] = (lift, 90.0)
+            swing[f"coxa.{name}"] = (_Z, (45.0, 0.0, -20.0)[k] * sx)
+            swing[f"femur.{name}"] = (lift, -50.0)
+            swing[f"tibia.{name}"] = (lift, 60.0)
+    poses = {"tripod gait": gait, "crouch 45°/-60°": crouch, "legs curled 30/60/90°": curl,
+             "coxae swung 45/0/-20°, knees 60°": swing}
+    return capsule_creature(bones, poses, cell, blend=0.025, pad=0.16 + 4 * cell)
+
+
+def u_tube(rings=71, sides=32):
+    """A tube of radius 0.18 over bones 0.8 / 0.5 / 0.8, bent at one joint, into a U at both
+    ends of the short middle bone, and bent and twisted at both."""
+    v, t = tube(rings=rings, sides=sides, radius=0.18, length=2.1)
+    skeleton = Skeleton(np.array([[0, 0, 0.0], [0, 0, 0.8], [0, 0, 1.3]]),
+                        np.array([[0, 0, 0.8], [0, 0, 1.3], [0, 0, 2.1]]), np.array([-1, 0, 1]))
+    poses = {"bend 90° (joint 1)": {"mid": (_X, 90.0)},
+             "bend 90° + 90° (U)": {"mid": (_X, 90.0), "top": (_X, 90.0)},
+             "bend 60° + side 60° + twist 90°": {"mid": (_X, 60.0),
+                                                 "top": [(_Y, 60.0), (_Z, 90.0)]}}
+    return Creature(v, t, skeleton, ["low", "mid", "top"], distance_weights(v, skeleton), poses)
 
 
 def pose_transforms(skeleton, names, pose):

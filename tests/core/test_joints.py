@@ -71,6 +71,22 @@ def test_the_quadruped_is_one_closed_skin(quadruped):
     assert lengths["hind_ankle.L"] < 0.5 * min(lengths["hind_shin.L"], lengths["hind_foot.L"])
 
 
+@pytest.mark.parametrize("build", ["finger", "snake", "thick_limb", "arm", "hexapod", "u_tube"])
+def test_the_bench_creatures_are_closed_skins_with_sound_weights(build):
+    """The quality bench's procedural rigs: one closed surface, each directed edge once (wound
+    outward: positive volume), weights summing to 1 with every bone inside the skin's box."""
+    c = getattr(shapes, build)()
+    directed = c.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    assert len(np.unique(directed, axis=0)) == len(directed)
+    assert 2 * len(metrics.edge_face_pairs(c.triangles)) == 3 * len(c.triangles)
+    assert metrics.volume(c.vertices, c.triangles) > 0
+    assert np.allclose(c.weights.sum(axis=1), 1.0) and (c.weights >= 0).all()
+    lo, hi = c.vertices.min(axis=0), c.vertices.max(axis=0)
+    joints = np.concatenate([c.skeleton.heads, c.skeleton.tails])
+    assert ((joints >= lo) & (joints <= hi)).all()
+    assert set(n for pose in c.poses.values() for n in pose) <= set(c.names)
+
+
 def _thick_limb():
     """A tube of radius 0.5 over a long, a short (0.2) and a long bone: thicker than the
     middle bone is long."""
