@@ -234,7 +234,7 @@ def main(path, levels=LEVELS, settings=tuple(SETTINGS), say=print):
     return rows
 
 
-def _robot(data_dir):
+def _robot(data_dir, action="Dance"):
     import os
 
     import bpy
@@ -242,7 +242,7 @@ def _robot(data_dir):
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=os.path.join(data_dir, "RobotExpressive.glb"))
     arm = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    arm.animation_data.action = bpy.data.actions["Dance"]
+    arm.animation_data.action = bpy.data.actions[action]
     return arm
 
 
@@ -264,8 +264,11 @@ def _parts_robot(_data_dir):
     return characters.build_parts_robot()
 
 
-CHARACTERS = {"RobotExpressive (Dance)": _robot, "procedural character": _procedural,
-              "59-part robot": _parts_robot}
+# Dance holds the hands still on swinging arms (each frame one rigid motion of the last solve,
+# core.binding); in ThumbsUp the fingers move (a solve every frame).
+CHARACTERS = {"RobotExpressive (Dance)": _robot,
+              "RobotExpressive (ThumbsUp)": lambda data_dir: _robot(data_dir, "ThumbsUp"),
+              "procedural character": _procedural, "59-part robot": _parts_robot}
 
 
 def measure_character(name, data_dir, setting="defaults"):

@@ -85,6 +85,13 @@ class MeshBinding:
         if self.rigid:
             self.vertex_bone = bone[self.weld_index]
             self.vertex_rest = self.deformer.rest[self.weld_index]
+        # The last solve (its bone maps and positions), and the bones the mesh reads: a frame
+        # whose maps of those bones are the last ones moved by one rigid motion is that motion
+        # of the last positions (_moved_rigidly).
+        self._last = None
+        self._used_bones = _used_bones(self.deformer)
+        self._size = float(np.linalg.norm(np.ptp(self.deformer.rest, axis=0))) \
+            if len(self.deformer.rest) else 1.0
 
     def bone_transforms(self, pose):
         """(B, 3, 4) bone maps in the mesh's local space (DESIGN.md §1.2), or None."""
@@ -108,18 +115,58 @@ class MeshBinding:
                 for rest, world in zip(self.target_rests, pose.target_worlds, strict=True)]
         return np.stack(maps)
 
+    def _moved_rigidly(self, bones):
+        """The last positions moved by M when every used bone's map is M times its map of the
+        last solve, M a rigid motion (a hand held still on a swinging arm), else None. Exact
+        for such an M: every target is then M times the last one (the joints' relative maps,
+        twists and bend stretch do not change; DESIGN.md §1.2) and the least-squares solution
+        is linear in the targets, so it is M times the last (§1.3)."""
+        if self._last is None or bones is None or not len(self._used_bones):
+            return None
+        old, x = self._last
+        used = self._used_bones
+        a, b = old[used], bones[used]
+        first = np.vstack([a[0], [0.0, 0.0, 0.0, 1.0]])
+        motion = np.vstack([b[0], [0.0, 0.0, 0.0, 1.0]]) @ np.linalg.inv(first)
+        lin, move = motion[:3, :3], motion[:3, 3]
+        tol = RIGID_MOTION_TOLERANCE
+        if np.abs(lin.T @ lin - np.eye(3)).max() > tol or np.linalg.det(lin) <= 0:
+            return None
+        predicted = np.einsum("ij,bjk->bik", lin, a)
+        predicted[:, :, 3] += move
+        error = np.abs(predicted - b)
+        if error[:, :, :3].max() > tol or error[:, :, 3].max() > tol * self._size:
+            return None
+        return x @ lin.T + move
+
     def deform(self, pose):
         """Positions (n, 3) of the mesh's vertices, local space, for one frame."""
         if self.rigid:
             return deform_all([self], [pose])[0]
         bones = self.bone_transforms(pose)
-        x = self.deformer.deform(bones, self.external_transforms(pose))
-        if not self._unwelded:
-            x = x[self.weld_index]
+        external = self.external_transforms(pose)
+        x = self._moved_rigidly(bones) if external is None else None
+        if x is None:
+            x = self.deformer.deform(bones, external)
+            if not self._unwelded:
+                x = x[self.weld_index]
+            self._last = (bones, x) if external is None and bones is not None else None
         weights = pose.key_weights
         if self.keys is not None and weights is not None and weights.any() and bones is not None:
             x = x + self.keys.offsets_for(weights, bones)
         return x
+
+
+RIGID_MOTION_TOLERANCE = 2e-6  # of the mesh size and of a unit map: float32 poses' noise
+
+
+def _used_bones(deformer):
+    """The bones whose maps a frame of `deformer` reads: its drivers' bases and joints."""
+    drivers = deformer.drivers
+    if deformer.skeleton is None or not drivers.count:
+        return np.zeros(0, np.int64)
+    parts = [drivers.owner[drivers.owner >= 0], drivers.joint_parent, drivers.joint_child]
+    return np.unique(np.concatenate(parts).astype(np.int64))
 
 
 def deform_all(bindings, poses):

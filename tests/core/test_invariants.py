@@ -126,3 +126,45 @@ def test_float32_phi_is_within_display_precision(rng):
     fast = bind(v, t, owner, sk, path="phi", phi_dtype="float32")
     assert fast.phi.dtype == np.float32
     assert np.abs(fast.deform(pose) - exact).max() < 1e-5 * np.abs(exact).max()
+
+
+def test_a_rigid_motion_of_the_last_pose_reuses_the_last_solve(rng, monkeypatch):
+    """core.binding.MeshBinding: when every bone the mesh reads moved by one rigid motion since
+    the last solve (a hand held still on a swinging arm), a frame is that motion of the last
+    positions, not a solve, and equal to solving; any other change solves."""
+    from simplex_deform.core.binding import FramePose, MeshBinding
+
+    v, t = shapes.tube(rings=30, sides=12)
+    sk = shapes.chain_skeleton(2)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    d = bind(v, t, owner, sk, twist=True, joint_blend=2.5, band="limb", blend_map="face",
+             bend_stretch=0.8, bend_volume=0.75)
+    rest = np.tile(np.eye(4), (2, 1, 1))  # bone.matrix_local = I: pose matrices are the maps
+
+    def frame(maps):
+        pose = np.tile(np.eye(4), (2, 1, 1))
+        pose[:, :3] = maps
+        return FramePose(mesh_world=np.eye(4), armature_world=np.eye(4), pose_matrices=pose)
+
+    def moved(motion, maps):
+        out = np.einsum("ij,bjk->bik", motion[:, :3], maps)
+        out[:, :, 3] += motion[:, 3]
+        return out
+
+    solves = []
+    deform = d.deform
+    monkeypatch.setattr(d, "deform", lambda *a: solves.append(1) or deform(*a))
+    live = MeshBinding(d, np.arange(len(v)), rest)
+    bent = joint_rotation(2, 1, (1, 0, 0), 70.0, (0, 0, 1))
+    live.deform(frame(bent))
+    size = np.linalg.norm(np.ptp(v, axis=0))
+    for _ in range(3):
+        pose = frame(moved(random_rigid(rng), bent))
+        x = live.deform(pose)
+        assert np.abs(x - MeshBinding(d, np.arange(len(v)), rest).deform(pose)).max() \
+            < 1e-9 * size
+    assert len(solves) == 1 + 3  # the first frame and each fresh binding's
+    other = frame(moved(random_rigid(rng), joint_rotation(2, 1, (1, 0, 0), 40.0, (0, 0, 1))))
+    x = live.deform(other)
+    assert len(solves) == 5  # the joint bent further: solved
+    assert np.abs(x - MeshBinding(d, np.arange(len(v)), rest).deform(other)).max() < 1e-9 * size
