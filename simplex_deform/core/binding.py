@@ -161,9 +161,10 @@ RIGID_MOTION_TOLERANCE = 2e-6  # of the mesh size and of a unit map: float32 pos
 
 
 def _used_bones(deformer):
-    """The bones whose maps a frame of `deformer` reads: its drivers' bases and joints."""
+    """The bones whose maps a frame of `deformer` reads: its drivers' bases and joints (none
+    when a driver is the rest shape, which a rigid motion of the bones does not move)."""
     drivers = deformer.drivers
-    if deformer.skeleton is None or not drivers.count:
+    if deformer.skeleton is None or not drivers.count or (drivers.owner < 0).any():
         return np.zeros(0, np.int64)
     parts = [drivers.owner[drivers.owner >= 0], drivers.joint_parent, drivers.joint_child]
     return np.unique(np.concatenate(parts).astype(np.int64))
