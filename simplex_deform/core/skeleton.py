@@ -272,10 +272,13 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
     active = np.ones(count, bool) if active is None else np.asarray(active, bool).copy()
     given = active.copy()
     leaves = []
+    reached = []  # per bone with a child apart from its head: its tail reaches one
     for b in range(count):
         kids = children[b]
         apart = kids[np.linalg.norm(heads[kids] - heads[b], axis=1) > tol]
-        if len(apart) and np.linalg.norm(heads[apart] - tails[b], axis=1).min() <= tol:
+        if len(apart):
+            reached.append(np.linalg.norm(heads[apart] - tails[b], axis=1).min() <= tol)
+        if reached and len(apart) and reached[-1]:
             continue  # the tail already reaches a child (a rig built in Blender)
         if len(apart):
             incoming = _incoming_direction(heads, parents, b, tol, given)
@@ -290,7 +293,13 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
             active[b] = False  # every child sits on this joint
         else:
             leaves.append(b)
+    # Every tail that can reach a child does: the rig was built bone by bone (in Blender), and
+    # its leaves' tails are drawn too, not guessed (a leg's last bone bent down from a thigh
+    # raised at rest: the mesh past the knee along the thigh is not the shin's).
+    authored = bool(reached) and all(reached)
     for b in leaves:
+        if authored and np.linalg.norm(tails[b] - heads[b]) > tol:
+            continue
         incoming = _incoming_direction(heads, parents, b, tol, given)
         if incoming is None:
             incoming = (tails[b] - heads[b]) / np.linalg.norm(tails[b] - heads[b])

@@ -105,6 +105,25 @@ def test_a_leaf_turns_to_the_mesh_part_beyond_its_parent():
     assert 0.3 < sk.lengths[1] <= 0.6 + 1e-9
 
 
+def test_a_rig_drawn_bone_by_bone_keeps_its_leaves():
+    # An insect's leg: a femur raised up and out to the knee, a tibia (the leaf) drawn down to
+    # the foot. Every tail that can reach a child does, so the tails were drawn, not guessed:
+    # the leaf keeps its own (re-derived, it turned up along the femur: the mesh past the knee
+    # along the femur's direction is not the tibia's). A guessed rig still re-derives it.
+    knee, foot = np.array([0.4, 0.0, 0.7]), np.array([0.6, 0.0, 0.1])
+    heads = np.array([[0.0, 0.0, 0.5], [0.2, 0.0, 0.5], knee])
+    tails = np.array([[0.2, 0.0, 0.5], knee, foot])
+    tibia = knee + np.linspace(0.05, 1.0, 12)[:, None] * (foot - knee)
+    femur = heads[1] + np.linspace(0.0, 1.0, 8)[:, None] * (knee - heads[1])
+    points = np.vstack([tibia, femur, femur + [0, 0, 0.05]])
+    sk, _ = skeleton_from_joints(heads, tails, [-1, 0, 1], points=points)
+    np.testing.assert_allclose(sk.tails[2], foot)
+    guessed = tails.copy()
+    guessed[1] = knee + [0.0, 0.1, 0.0]  # an importer's tail: off the child's head
+    sk, _ = skeleton_from_joints(heads, guessed, [-1, 0, 1], points=points)
+    assert not np.allclose(sk.tails[2], foot)
+
+
 def test_loose_vertices_are_no_pieces_and_the_fallback_is_checked():
     v, t = shapes.tube(rings=9, sides=8)
     v = np.vstack([v, [[5.0, 5.0, 5.0]]])  # a vertex no face uses
