@@ -154,7 +154,10 @@ def bind(
     limb radii on the surface, one map per band face; bend_stretch, bend_volume: the limb band's
     stretch along a bent limb and the share of the volume it takes given back by widening the
     limb). A connected piece whose faces all belong to one bone (and holds no pin) moves
-    exactly with that bone (DESIGN.md §1.5).
+    exactly with that bone (DESIGN.md §1.5). The keyword defaults are the paper's method (no
+    twist spreading, hard boundaries); the extension's are targets.DEFAULT_TWIST,
+    DEFAULT_JOINT_BLEND, DEFAULT_BEND_STRETCH and DEFAULT_BEND_VOLUME with band="limb",
+    blend_map="face" (README, "Defaults and why").
     """
     t_start = time.perf_counter()
     report = BindReport()
