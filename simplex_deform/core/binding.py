@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import skeleton as skel
-from .errors import InvalidInputError
+from .errors import InvalidInputError, SingularTransformError
 from .mesh import triangle_areas
 
 BONE_MODES = ("MATRIX", "SEGMENT")
@@ -126,8 +126,12 @@ class MeshBinding:
         old, x = self._last
         used = self._used_bones
         a, b = old[used], bones[used]
-        first = np.vstack([a[0], [0.0, 0.0, 0.0, 1.0]])
-        motion = np.vstack([b[0], [0.0, 0.0, 0.0, 1.0]]) @ np.linalg.inv(first)
+        first, now = np.eye(4), np.eye(4)
+        first[:3], now[:3] = a[0], b[0]
+        try:
+            motion = now @ skel.affine_inverse(first)
+        except SingularTransformError:  # that bone was scaled to zero: no motion to read
+            return None
         lin, move = motion[:3, :3], motion[:3, 3]
         tol = RIGID_MOTION_TOLERANCE
         if np.abs(lin.T @ lin - np.eye(3)).max() > tol or np.linalg.det(lin) <= 0:
