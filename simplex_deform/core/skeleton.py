@@ -276,9 +276,10 @@ def skeleton_from_joints(heads, tails, parents, points=None, active=None, tolera
     for b in range(count):
         kids = children[b]
         apart = kids[np.linalg.norm(heads[kids] - heads[b], axis=1) > tol]
+        reaches = bool(len(apart)) and np.linalg.norm(heads[apart] - tails[b], axis=1).min() <= tol
         if len(apart):
-            reached.append(np.linalg.norm(heads[apart] - tails[b], axis=1).min() <= tol)
-        if reached and len(apart) and reached[-1]:
+            reached.append(reaches)
+        if reaches:
             continue  # the tail already reaches a child (a rig built in Blender)
         if len(apart):
             incoming = _incoming_direction(heads, parents, b, tol, given)

@@ -1052,14 +1052,17 @@ def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits
     volume: the tube at 135° kept 0.64.) Where two joints' bands share points (both ends of a
     short bone), their squeezes add up there: both shares shrink until the sum keeps
     SQUEEZE_FLOOR (a curled finger folded 28 edges without this)."""
-    worst = 2.0 * mu * limits[:, 0] - angle * limits[:, 1]  # <= 0
-    cap = np.where(worst < 0, (1.0 - SQUEEZE_FLOOR) / np.maximum(-worst, 1e-12), np.inf)
+    def worst(j, slope, lever):  # the most squeeze per unit share: 2μ max h' − Δ max h'|l|
+        return 2.0 * mu[j] * slope - angle[j] * lever  # <= 0
+
+    every = worst(slice(None), limits[:, 0], limits[:, 1])
+    cap = np.where(every < 0, (1.0 - SQUEEZE_FLOOR) / np.maximum(-every, 1e-12), np.inf)
     share = np.minimum(alpha, cap)
     if overlap_joints is None or not len(overlap_joints):
         return share
     a, b = overlap_joints[:, 0], overlap_joints[:, 1]
-    squeeze = share[a] * (2.0 * mu[a] * overlap_limits[:, 0] - angle[a] * overlap_limits[:, 1]) \
-        + share[b] * (2.0 * mu[b] * overlap_limits[:, 2] - angle[b] * overlap_limits[:, 3])
+    squeeze = share[a] * worst(a, overlap_limits[:, 0], overlap_limits[:, 1]) \
+        + share[b] * worst(b, overlap_limits[:, 2], overlap_limits[:, 3])
     scale = np.where(squeeze < -(1.0 - SQUEEZE_FLOOR),
                      (1.0 - SQUEEZE_FLOOR) / np.maximum(-squeeze, 1e-12), 1.0)
     joint_scale = np.ones(len(share))
@@ -1083,8 +1086,8 @@ def _widenings(skeleton, plan, settings, jc, limb, coef):
     σ^(-γ/2), γ = bend_volume, σ = 1 + 2αμ_j h' the band's stretch along the limb at the
     power's points (c_j0 = 2αμ_j; h' their mean, _power_slopes; limb (J, 3) the d_j). At
     γ = 1 the cross-section's area grows by 1/σ as the band shortens by σ: its volume is kept
-    (DESIGN.md §1.2). The
-    bending part (−αΔ n·l, odd across the limb) changes no volume and is not widened. Applied
+    (DESIGN.md §1.2). The bending part (−αΔ n·l, odd across the limb) changes no volume and is
+    not widened. Applied
     right of the power (_step_factors; for a chain's last step in rest space, for an earlier
     one in the frame its joint's parent side moves in): no term of θ, nothing per driver."""
     j = plan.power_joint
