@@ -32,7 +32,8 @@ _LIMB = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
              blend_map="face")
 SD_VARIANTS = {  # name: core.deformer.bind options
     # The extension's defaults: anchored, twist spreading, Joint Band Limb Radius: 2.5 radii,
-    # 0.8 of the bend stretch, its volume given back (bend volume 1).
+    # 0.8 of the bend stretch, three quarters of the volume it takes given back (bend
+    # volume 0.75).
     DEFAULTS: _LIMB,
     # Joint Band Bone Length (the earlier default): 0.5 bone lengths, each point turning
     # about the joint.
@@ -456,22 +457,22 @@ def run_poses(data_dir, out_dir, method_names, say):
     return rows
 
 
-CREATURES = {  # case: (build, picture pose or None, view direction)
-    "quadruped": (shapes.quadruped, "stride", (-1.0, -0.35, -0.1)),
-    "finger": (shapes.finger, None, (-1.0, 0.0, 0.0)),
+CREATURES = {  # case: (build, the picture's pose and view direction, or None: no picture)
+    "quadruped": (shapes.quadruped, ("stride", (-1.0, -0.35, -0.1))),
+    "finger": (shapes.finger, None),
     # From the held-out study (README, Quality): rigs the defaults were not chosen on.
-    "snake": (shapes.snake, None, (-1.0, 0.0, 0.0)),
-    "thick limb": (shapes.thick_limb, None, (-1.0, 0.0, 0.0)),
-    "arm": (shapes.arm, None, (0.0, -1.0, 0.0)),
-    "hexapod": (shapes.hexapod, None, (-1.0, -0.35, -0.1)),
-    "U tube": (shapes.u_tube, None, (-1.0, 0.0, 0.0)),
+    "snake": (shapes.snake, None),
+    "thick limb": (shapes.thick_limb, None),
+    "arm": (shapes.arm, None),
+    "hexapod": (shapes.hexapod, None),
+    "U tube": (shapes.u_tube, None),
 }
 
 
 def run_creature(name, out_dir, method_names, say):
     """The rows of one procedural creature (CREATURES) in every one of its poses."""
     say(f"{name}:")
-    build, picture, direction = CREATURES[name]
+    build, picture = CREATURES[name]
     creature = build()
     obj, arm = creature_objects(creature, name.title().replace(" ", ""))
     case = Case(obj, arm)
@@ -481,8 +482,9 @@ def run_creature(name, out_dir, method_names, say):
     for row in rows:
         row["case"] = name
     if out_dir and picture:
+        pose, direction = picture
         path = os.path.join(out_dir, f"quality_{name}.png")
-        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[picture]),
+        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
                  path, direction=direction)
         say(f"picture: {path}")
     return rows
