@@ -152,6 +152,12 @@ def _keeps_volume(linear):
     return (det > 1e-12 * lengths) & (lengths > 0)
 
 
+def invertible(matrices):
+    """(...,) True where a (..., 4, 4) affine map can be inverted (check_invertible's test)."""
+    m = np.asarray(matrices, dtype=np.float64)
+    return np.isfinite(m).all(axis=(-2, -1)) & _keeps_volume(m[..., :3, :3])
+
+
 def affine_inverse(matrices, what="a transform", fix="give it a non-zero scale on every axis"):
     """Inverses of (..., 4, 4) affine maps in closed form (adjugate of the linear part): far
     cheaper than LAPACK for many small matrices. Raises SingularTransformError for a map that

@@ -44,7 +44,7 @@ from .rotations import (
     slerp,
     twist_angle,
 )
-from .skeleton import bone_depths
+from .skeleton import affine_inverse, bone_depths, invertible
 
 BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
@@ -937,8 +937,7 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     nodes = np.empty((3, 4, plan.nodes))
     nodes[:, :, :len(base)] = base[:, :3].transpose(1, 2, 0)
     if len(jc) and (len(plan.step_power) or drivers.stretch_terms):
-        # G_j = F_a^-1 F_c Tw_c(-φ): the joint's relative map without the child's own twist.
-        g = np.linalg.inv(bones[jp]) @ bones[jc] @ _twist_about(skeleton, jc, -phi)
+        g = _relative_maps(skeleton, bones, jp, jc, phi)
         g_rot, g_stretch = polar(g[:, :3, :3])
         g_quat = quat_from_matrix(g_rot)
         if drivers.stretch_terms:
@@ -958,6 +957,18 @@ def driver_transforms(skeleton, transforms, drivers, settings):
     if not drivers.stretch_terms:
         return chains.transpose(2, 0, 1), np.zeros((0, 3)), np.zeros((len(jc), 4))
     return chains.transpose(2, 0, 1), _stretched_axes(drivers, chains, limb), coef
+
+
+def _relative_maps(skeleton, bones, jp, jc, phi):
+    """(J, 4, 4) G_j = F_a^-1 F_c Tw_c(-φ): each joint's relative map without the child's own
+    twist. Where the parent is scaled to zero (a part hidden by its bone's scale) G_j is the
+    identity: its band faces then collapse with the parent, as the Armature modifier's do."""
+    g = np.tile(np.eye(4), (len(jp), 1, 1))
+    live = invertible(bones[jp])
+    if live.any():
+        g[live] = affine_inverse(bones[jp[live]]) @ bones[jc[live]] @ \
+            _twist_about(skeleton, jc[live], -phi[live])
+    return g
 
 
 def _compose(a, b, out):

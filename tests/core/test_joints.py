@@ -350,3 +350,25 @@ def test_a_finger_curled_at_every_joint_folds_no_more_than_lbs(pose):
     assert metrics.distortion(c.vertices, x, c.triangles) < \
         metrics.distortion(c.vertices, lbs, c.triangles)
     assert metrics.area_ratios(c.vertices, x, c.triangles).min() > 0
+
+
+def test_a_part_hidden_by_a_zero_bone_scale_collapses_as_the_rig_does():
+    """Scaling a bone to zero hides what it carries (an animation trick): the joint below it
+    has no relative map (F_a^-1 does not exist), which raised LinAlgError out of the frame
+    handler. Its faces now collapse to the bone's head, and the bone above stays, within 2% of the
+    size."""
+    v, t = shapes.tube(rings=30, sides=16, radius=0.25, length=3.0)
+    sk = shapes.chain_skeleton(bones=3, length=3.0)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    d = bind(v, t, owner, sk, **DEFAULTS)
+    m = np.tile(np.eye(3, 4), (3, 1, 1))
+    head = sk.heads[1]
+    m[1:, :, :3] = 0.0  # the middle bone, and its child with it, scaled to zero at its head
+    m[1:, :, 3] = head
+    x = d.deform(m)
+    assert np.isfinite(x).all()
+    vertex_owner = np.zeros(len(v), int)
+    vertex_owner[t.ravel()] = np.repeat(owner, 3)
+    tip, base = vertex_owner == 2, v[:, 2] < 0.5  # the child's faces; the base, past the band
+    assert np.linalg.norm(x[tip] - head, axis=1).max() < 0.01 * 3.0
+    assert np.abs(x[base] - v[base]).max() < 0.02 * 3.0  # the solve pulls it in a little
