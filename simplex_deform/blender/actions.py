@@ -256,6 +256,9 @@ def solve(objects, depsgraph=None):
         if obj.mode == "EDIT":
             continue  # the output is not shown in Edit Mode; solve after it
         try:
+            # Vertices or faces added or removed since the bind (a script, an add-on; Edit Mode
+            # is caught on leaving it): the binding is stale, bind again (registry.refresh).
+            registry.refresh(obj, ())
             b = registry.get(obj)
             if b is None:
                 bind_object(obj)

@@ -290,7 +290,14 @@ def read_pose(armature_name, names, depsgraph=None):
         raise BindError(f"bone '{missing[0]}' of armature '{arm.name}' was renamed or deleted: "
                         "rename it back, or bind again")
     arm = _evaluated(arm, depsgraph)
-    return armature_io.world_matrix(arm), armature_io.pose_matrices(arm, names)
+    matrices = armature_io.pose_matrices(arm, names)
+    broken = ~np.isfinite(matrices).all(axis=(1, 2))
+    if broken.any():
+        raise BindError(
+            f"the pose of bone '{names[int(np.argmax(broken))]}' of armature '{arm.name}' holds "
+            "NaN or infinite values (a constraint such as Stretch To with its target at the "
+            "bone's head, or a driver, gave no transform): fix that bone")
+    return armature_io.world_matrix(arm), matrices
 
 
 def read_frame(obj, binding, pose=None, depsgraph=None):

@@ -147,6 +147,7 @@ class MeshBinding:
         """Positions (n, 3) of the mesh's vertices, local space, for one frame."""
         if self.rigid:
             return deform_all([self], [pose])[0]
+        _check_pose(pose)
         bones = self.bone_transforms(pose)
         external = self.external_transforms(pose)
         x = self._moved_rigidly(bones) if external is None else None
@@ -158,10 +159,27 @@ class MeshBinding:
         weights = pose.key_weights
         if self.keys is not None and weights is not None and weights.any() and bones is not None:
             x = x + self.keys.offsets_for(weights, bones)
-        return x
+        return _finite_positions(x)
 
 
 RIGID_MOTION_TOLERANCE = 2e-6  # of the mesh size and of a unit map: float32 poses' noise
+
+
+def _check_pose(pose):
+    """Refuse a frame whose pose holds NaN or infinite values (before anything compares it:
+    NaN passes no tolerance test, so a NaN pose read as the last one moved rigidly)."""
+    if pose.pose_matrices is not None and not np.isfinite(pose.pose_matrices).all():
+        raise InvalidInputError(
+            "a bone's pose holds NaN or infinite values (a constraint such as Stretch To with "
+            "its target at the bone's head, or a driver, gave no transform): fix that bone")
+
+
+def _finite_positions(x):
+    if not np.isfinite(x).all():
+        raise InvalidInputError(
+            "this pose puts the mesh beyond the range of floating-point numbers (a bone or "
+            "object moved or scaled by about 1e38?): nothing was written")
+    return x
 
 
 def _used_bones(deformer):
@@ -186,6 +204,7 @@ def deform_all(bindings, poses):
     if not rigid:
         return out
     first = poses[rigid[0]]
+    _check_pose(first)
     d = np.asarray(first.pose_matrices, dtype=np.float64) @ bindings[rigid[0]].rest_inverse
     arm_world = np.asarray(first.armature_world, dtype=np.float64)
     mesh_worlds = np.stack([np.asarray(poses[i].mesh_world, dtype=np.float64) for i in rigid])
@@ -197,7 +216,7 @@ def deform_all(bindings, poses):
     bone_of = np.concatenate([bindings[i].vertex_bone for i in rigid])
     rest = np.concatenate([bindings[i].vertex_rest for i in rigid])
     m = maps[mesh_of, bone_of]
-    x = np.einsum("kij,kj->ki", m[:, :3, :3], rest) + m[:, :3, 3]
+    x = _finite_positions(np.einsum("kij,kj->ki", m[:, :3, :3], rest) + m[:, :3, 3])
     for i, part in zip(rigid, np.split(x, np.cumsum(sizes)[:-1]), strict=True):
         out[i] = part
     return out

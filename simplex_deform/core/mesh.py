@@ -20,7 +20,8 @@ def as_vertices(vertices, name="vertices"):
         raise EmptyMeshError(f"{name} is empty: the mesh has no vertices")
     if not np.isfinite(v).all():
         bad = int(np.count_nonzero(~np.isfinite(v).all(axis=1)))
-        raise InvalidInputError(f"{name} holds NaN or infinite values ({bad} rows); fix the mesh")
+        raise InvalidInputError(f"{name}: {bad} of {len(v)} hold NaN or infinite coordinates; "
+                                "fix the mesh")
     return v
 
 
@@ -77,7 +78,7 @@ def weld(vertices, tolerance):
 
     Returns (welded_vertices, vertex_to_welded): welded_vertices[vertex_to_welded] ~ vertices.
     """
-    v = np.asarray(vertices, dtype=np.float64)
+    v = as_vertices(vertices, "the mesh's vertices")  # a NaN made cKDTree raise ValueError
     pairs = cKDTree(v).query_pairs(tolerance, output_type="ndarray")
     n = len(v)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))

@@ -142,3 +142,49 @@ def test_an_object_scaled_to_zero_says_so(empty_scene, which):
     message = cyl.simplex_deform.last_error
     assert "scaled to zero" in message and "Singular" not in message, message
     assert "non-zero scale" in message
+
+
+def test_a_nan_pose_is_reported_and_never_written(empty_scene):
+    """A constraint or driver can make a bone's matrix NaN (Stretch To aimed at its own head).
+    NaN passed every tolerance test of the rigid-motion reuse, so the frame wrote NaN
+    positions, or kept the old ones, with no error; now the frame names the bone."""
+    cyl, arm = cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    _bend(arm)
+    bpy.context.scene.frame_set(2)
+    assert cyl.simplex_deform.last_error == ""
+    arm.pose.bones["lower"].location = (float("nan"), 0.0, 0.0)
+    bpy.context.view_layer.update()
+    bpy.context.scene.frame_set(3)
+    message = cyl.simplex_deform.last_error
+    assert "NaN or infinite" in message and "'lower'" in message, message
+    assert np.isfinite(evaluated_positions(cyl)).all()
+
+
+def test_vertices_added_by_a_script_after_a_frame_rebind(empty_scene):
+    """A script adds a vertex, then the pose changes and the frame moves on (no Edit Mode):
+    the frame wrote the old count into the mesh and raised RuntimeError, on every later frame
+    too; now it binds again."""
+    cyl, arm = cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    bm = bmesh.new()
+    bm.from_mesh(cyl.data)
+    bm.verts.new((0.0, 0.0, 5.0))
+    bm.to_mesh(cyl.data)
+    bm.free()
+    cyl.data.update()
+    bone = arm.pose.bones["upper"]
+    bone.rotation_mode = "XYZ"
+    bone.rotation_euler = (np.radians(60.0), 0, 0)
+    bpy.context.scene.frame_set(2)
+    assert cyl.simplex_deform.last_error == ""
+    posed = evaluated_positions(cyl)
+    assert len(posed) == len(cyl.data.vertices) and np.isfinite(posed).all()
+    assert np.abs(posed - rest_positions(cyl)).max() > 0.5
+
+
+def test_a_nan_vertex_is_a_clear_error(empty_scene):
+    cyl, arm = cylinder_rig()
+    cyl.data.vertices[0].co = (float("nan"), 0.0, 0.0)
+    cyl.simplex_deform.armature = arm
+    _fails(cyl, "NaN or infinite")

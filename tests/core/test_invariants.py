@@ -168,3 +168,28 @@ def test_a_rigid_motion_of_the_last_pose_reuses_the_last_solve(rng, monkeypatch)
     x = live.deform(other)
     assert len(solves) == 5  # the joint bent further: solved
     assert np.abs(x - MeshBinding(d, np.arange(len(v)), rest).deform(other)).max() < 1e-9 * size
+
+
+@pytest.mark.parametrize("pieces", ["one skin", "rigid pieces"])
+def test_a_nan_pose_is_refused_on_every_path(pieces):
+    """NaN passes no tolerance test: the rigid-motion reuse took a NaN pose for a rigid motion
+    of the last one and returned NaN (or the old positions), and the rigid pieces' batch
+    never looked; both now raise the frame's clear error."""
+    from simplex_deform.core.binding import FramePose, MeshBinding
+    from simplex_deform.core.errors import InvalidInputError
+
+    v, t = shapes.tube(rings=10, sides=8, length=2.0)
+    sk = shapes.chain_skeleton(2)
+    if pieces == "one skin":
+        owner = shapes.nearest_bone_owner(v, t, sk)
+    else:  # two tubes, one on each bone
+        v = np.vstack([v * [1, 1, 0.45], v * [1, 1, 0.45] + [0, 0, 1.05]])
+        t = np.vstack([t, t + len(v) // 2])
+        owner = np.repeat([0, 1], len(t) // 2)
+    binding = MeshBinding(bind(v, t, owner, sk), np.arange(len(v)), np.tile(np.eye(4), (2, 1, 1)))
+    assert binding.rigid == (pieces == "rigid pieces")
+    pose = np.tile(np.eye(4), (2, 1, 1))
+    binding.deform(FramePose(np.eye(4), np.eye(4), pose))
+    pose[1, 0, 3] = np.nan
+    with pytest.raises(InvalidInputError, match="NaN or infinite"):
+        binding.deform(FramePose(np.eye(4), np.eye(4), pose))
