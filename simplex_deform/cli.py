@@ -8,6 +8,7 @@ import os
 import sys
 
 from .core.errors import CommandError, SimplexDeformError
+from .core.proxy import DEFAULT_SOLVE_VERTICES
 from .core.targets import DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME, DEFAULT_JOINT_BLEND
 
 DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a checkout)
@@ -16,19 +17,21 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
 # checks they agree): the command line refuses a value outside instead of clamping it.
 RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0),
-          "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0)}
+          "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0), "solve_vertices": (0, None)}
 
 
-def in_range(name):
-    """An argparse type: a finite float within RANGES[name], else a usage error naming it."""
+def in_range(name, integer=False):
+    """An argparse type: a finite float (or a whole number) within RANGES[name], else a usage
+    error naming it."""
     low, high = RANGES[name]
     allowed = f"{low:g} to {high:g}" if high is not None else f"{low:g} or more"
 
     def parse(text):
         try:
-            value = float(text)
+            value = int(text) if integer else float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+            kind = "a whole number" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"'{text}' is not {kind}") from None
         if not (math.isfinite(value) and value >= low and (high is None or value <= high)):
             raise argparse.ArgumentTypeError(f"{text} is outside the allowed range, {allowed}")
         return value
@@ -89,6 +92,10 @@ def parser():
                       help="--band limb: the share of the volume the bend stretch takes that "
                            "the band gives back by widening the limb, 0 to 1 "
                            f"(default {DEFAULT_BEND_VOLUME:g}; 1 keeps it all)")
+    bind.add_argument("--solve-vertices", type=in_range("solve_vertices", integer=True),
+                      help="solve a mesh with at least twice this many vertices on a copy "
+                           "decimated to about this many, 0 or more (default "
+                           f"{DEFAULT_SOLVE_VERTICES}; 0 = every vertex)")
     bind.add_argument("--out", required=True, help="the .blend to write")
 
     bake = commands.add_parser("bake", parents=[chatty],
@@ -153,7 +160,7 @@ def _bind_settings(args):
             "twist": args.twist, "joint_blend": args.joint_blend,
             "band": upper(args.band), "limb_blend": args.limb_blend,
             "bend_stretch": args.bend_stretch, "bend_volume": args.bend_volume,
-            "ownership": upper(args.ownership)}
+            "solve_vertices": args.solve_vertices, "ownership": upper(args.ownership)}
 
 
 def run(args, say=None):

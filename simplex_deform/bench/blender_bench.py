@@ -143,7 +143,8 @@ def binding_mb(core_bindings):
 
     for b in core_bindings:
         d = b.deformer
-        for owner in (b, d, d.split, d.drivers):
+        embedding = getattr(d, "embedding", None)  # a decimated copy's (core.proxy)
+        for owner in (b, d, getattr(d, "copy", d), d.split, d.drivers, embedding):
             for value in vars(owner).values() if hasattr(owner, "__dict__") else ():
                 add(value)
         phi += _nbytes(d.phi) if d.phi is not None else 0
@@ -151,8 +152,11 @@ def binding_mb(core_bindings):
     return {"binding_mb": arrays / 2**20 + factor, "phi_mb": phi / 2**20, "factor_mb": factor}
 
 
-SETTINGS = {"defaults": {}, "bone band": {"band": "BONE"},
+SETTINGS = {"defaults": {}, "every vertex": {"solve_vertices": 0}, "bone band": {"band": "BONE"},
             "plain": {"twist": False, "joint_blend": 0.0, "limb_blend": 0.0}}
+# The defaults on a decimated copy (Solve Vertices) against every vertex solved: the largest
+# distance of a vertex on any timed frame, in % of the mesh's size (the issue's bound: 0.5%).
+COPY_CHECK = ("defaults", "every vertex")
 
 
 def _header(first, settings, rest):
@@ -200,12 +204,38 @@ def measure(path, name, level, setting):
     report = registry.get(obj).deformer.report
     simplex_s = time_frames(scene, frames)
     solve_ms = s.frame_ms
+    positions = _frame_positions(obj, scene, frames) if setting in COPY_CHECK else None
     memory = _bind_memory(bind, lambda: actions.unbind(obj), lambda: [registry.get(obj).core])
     return {"mesh": name, "setting": setting, "vertices": len(obj.data.vertices),
+            "copy_vertices": report.solve_vertices, "positions": positions,
             "faces": len(obj.data.polygons), "armature_ms": 1e3 * armature_s,
             "simplex_ms": 1e3 * simplex_s, "ratio": simplex_s / armature_s,
             "solve_ms": solve_ms, "bind_s": bind_s, **memory, "path": report.path,
             "drivers": report.drivers, "backend": report.backend}
+
+
+def _frame_positions(obj, scene, frames):
+    """(frames, n, 3) the evaluated mesh's positions on each frame."""
+    import bpy
+
+    out = []
+    for f in frames:
+        scene.frame_set(f)
+        mesh = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        co = np.empty(3 * len(mesh.vertices), np.float32)
+        mesh.vertices.foreach_get("co", co)
+        out.append(co.reshape(-1, 3).astype(np.float64))
+    return np.stack(out)
+
+
+def copy_deviation(by):
+    """% of the mesh's size: the largest distance between the defaults on a decimated copy and
+    every vertex solved, over the timed frames (None when the defaults solved every vertex)."""
+    copy, full = (by.get(setting) for setting in COPY_CHECK)
+    if copy is None or full is None or not copy["copy_vertices"]:
+        return None
+    size = float(np.linalg.norm(np.ptp(full["positions"][0], axis=0)))
+    return 100.0 * float(np.linalg.norm(copy["positions"] - full["positions"], axis=2).max()) / size
 
 
 def _mb(x):
@@ -217,20 +247,28 @@ def main(path, levels=LEVELS, settings=tuple(SETTINGS), say=print):
     spreading and joint blending off), each measured side by side with its own
     Armature-modifier run."""
     say(_header(["CesiumMan", "vertices", "Armature modifier ms"], settings,
-                ["bind s ({})", "peak MB in bind", "binding MB (of which Φ)", "path, drivers"]))
+                ["bind s ({})", "peak MB in bind", "binding MB (of which Φ)", "path, drivers",
+                 "defaults: copy vertices, % off every vertex"]))
     rows = []
     for name, level in levels.items():
         by = {setting: measure(path, name, level, setting) for setting in settings}
+        deviation = copy_deviation(by)
+        for r in by.values():
+            r.pop("positions")
+            r["copy_deviation_percent"] = deviation
         rows += list(by.values())
         first = next(iter(by.values()))
         arm_ms = float(np.median([r["armature_ms"] for r in by.values()]))
         cells = [f"{r['simplex_ms']:.2f} ({r['ratio']:.1f}×)" for r in by.values()]
+        copy = by.get("defaults", first)
+        check = "—" if deviation is None else f"{copy['copy_vertices']:,}, {deviation:.2f}%"
         say(f"| {name} | {first['vertices']:,} | {arm_ms:.2f} | " + " | ".join(cells)
             + " | " + " / ".join(f"{r['bind_s']:.2f}" for r in by.values())
             + " | " + " / ".join(_mb(r["peak_mb"]) for r in by.values())
             + " | " + " / ".join(f"{r['binding_mb']:.0f} ({r['phi_mb']:.0f})"
                                  for r in by.values())
-            + " | " + ", ".join(f"{r['path']} {r['drivers']}" for r in by.values()) + " |")
+            + " | " + ", ".join(f"{r['path']} {r['drivers']}" for r in by.values())
+            + f" | {check} |")
     return rows
 
 
@@ -302,7 +340,8 @@ def measure_character(name, data_dir, setting="defaults"):
             "ratio": simplex_s / armature_s, "bind_s": bind_s, **memory}
 
 
-def main_characters(data_dir, settings=tuple(SETTINGS), say=print):
+def main_characters(data_dir, settings=tuple(s for s in SETTINGS if s not in COPY_CHECK[1:]),
+                    say=print):
     say(_header(["character", "meshes bound (left alone)", "vertices bound", "Blender ms/frame"],
                 settings, ["bind s ({})", "peak MB in bind", "binding MB"]))
     rows = []

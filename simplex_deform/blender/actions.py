@@ -12,12 +12,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core import deformer as core_deformer
 from ..core import ownership as core_ownership
 from ..core.binding import CarriedKeys, MeshBinding, deform_all, vertex_bones
 from ..core.errors import BindError, SimplexDeformError
 from ..core.mesh import is_planar_xy
+from ..core.proxy import bind_decimated
 from . import inputs, mesh_io, output, ownership, registry
+from .decimate import decimate
 
 
 def check_bindable(obj):
@@ -58,12 +59,15 @@ class BindSummary:
     ownership: str = ""  # how faces got their owner, when bind assigned it
     unused_bones: list = field(default_factory=list)  # names
     rig_exact: bool = False  # Blender's Armature modifier gives exactly this result
+    solve_vertices: int = 0  # the decimated copy's vertices (0: every vertex is solved)
 
     def line(self):
         pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
         bones = "1 bone" if self.bones == 1 else f"{self.bones} bones"
         text = (f"bound '{self.name}': {self.faces} faces, {bones}, "
                 f"{pieces} ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
+        if self.solve_vertices:
+            text += f"; solved on a copy of {self.solve_vertices} vertices (Solve Vertices)"
         if self.ownership:
             text += f"; owners: {self.ownership}"
         if self.rig_exact:
@@ -120,8 +124,8 @@ def bind_object(obj, progress=None, record_rest=False):
             bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
         skeleton = mesh_rig.skeleton
     dim = 3 if s.force_3d or not is_planar_xy(bound.mesh.vertices) else 2
-    deformer = core_deformer.bind(
-        bound.mesh.vertices, bound.mesh.polygons, owner, skeleton,
+    deformer = bind_decimated(
+        bound.mesh.vertices, bound.mesh.polygons, owner, skeleton, decimate, s.solve_vertices,
         energy=s.energy.lower(), beta=s.beta, pins=bound.pins, pin_drivers=bound.pin_drivers,
         external_drivers=len(bound.targets), twist=s.twist,
         **({"band": "bone", "blend_map": "joint", "joint_blend": s.joint_blend}
@@ -147,9 +151,11 @@ def bind_object(obj, progress=None, record_rest=False):
     summary.faces, summary.bones = len(obj.data.polygons), len(names)
     summary.seconds = time.perf_counter() - t0
     summary.path, summary.pieces, summary.rigid_pieces = r.path, r.pieces, r.rigid_pieces
+    summary.solve_vertices = r.solve_vertices
     summary.unused_bones = [names[b] for b in r.unused_bones]
     s.is_bound = True
     s.status_faces, s.status_bones = summary.faces, summary.bones
+    s.status_solve_vertices = summary.solve_vertices
     s.bind_seconds = summary.seconds
     s.last_error = ""
     say(1.0, "bound")

@@ -167,7 +167,7 @@ class BindInputs:
 
 
 SETTINGS = ("energy", "beta", "bone_mode", "twist", "band", "joint_blend", "limb_blend",
-            "bend_stretch", "bend_volume", "force_3d")
+            "bend_stretch", "bend_volume", "solve_vertices", "force_3d")
 
 
 def settings_of(obj):

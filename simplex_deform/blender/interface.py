@@ -41,6 +41,7 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         if s.band == "LIMB":
             col.prop(s, "bend_stretch")
             col.prop(s, "bend_volume")
+        col.prop(s, "solve_vertices")
         col.prop(s, "force_3d")
         col = layout.column(heading="Pins")
         col.prop_search(s, "pin_group", obj, "vertex_groups")
@@ -70,6 +71,8 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
             box.label(text=f"Bound: {s.status_faces} faces, {s.status_bones} bones",
                       icon="CHECKMARK")
             box.label(text=f"Bind {s.bind_seconds:.2f} s, frame {s.frame_ms:.1f} ms")
+            if s.status_solve_vertices:
+                box.label(text=f"Solved on a copy of {s.status_solve_vertices} vertices")
             if s.rig_exact:
                 box.label(text="Every piece moves with one bone: Blender's Armature "
                                "modifier does it", icon="INFO")

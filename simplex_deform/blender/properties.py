@@ -13,6 +13,7 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+from ..core.proxy import DEFAULT_SOLVE_VERTICES
 from ..core.targets import (
     DEFAULT_BEND_STRETCH,
     DEFAULT_BEND_VOLUME,
@@ -159,6 +160,15 @@ class SIMPLEX_PG_settings(PropertyGroup):
                     "(the band shortened along the limb) the band gives back by widening the "
                     "limb there: 1 keeps it, 0 lets a bent limb thin at the joint",
     )
+    solve_vertices: IntProperty(
+        update=_rebind,
+        name="Solve Vertices", min=0, soft_max=100000, default=DEFAULT_SOLVE_VERTICES,
+        description="A mesh with at least twice this many vertices is solved on a copy "
+                    "decimated to about this many (every vertex where two bones' faces meet "
+                    "kept) and follows that copy's surface: frames and binds faster, within "
+                    "0.5% of the mesh's size of solving every vertex on the meshes measured. "
+                    "0 = always solve every vertex",
+    )
     force_3d: BoolProperty(
         update=_rebind,
         name="Force 3D", default=False,
@@ -206,6 +216,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     is_bound: BoolProperty(name="Bound", default=False)
     status_faces: IntProperty(name="Faces", default=0)
     status_bones: IntProperty(name="Bones", default=0)
+    status_solve_vertices: IntProperty(name="Solved Vertices", default=0)  # 0: every vertex
     bind_seconds: FloatProperty(name="Bind Time", default=0.0, unit="TIME_ABSOLUTE")
     frame_ms: FloatProperty(name="Frame Time (ms)", default=0.0)
     last_error: StringProperty(name="Last Error", default="")

@@ -60,6 +60,7 @@ class BindReport:
     path: str = "solve"
     frame_seconds: dict = field(default_factory=dict)
     timings: BindTimings = field(default_factory=BindTimings)
+    solve_vertices: int = 0  # vertices of the decimated copy solved instead (0: the mesh's own)
 
     @property
     def fill(self):
@@ -68,7 +69,7 @@ class BindReport:
         return self.factor_nnz / max(self.system_nnz, 1)
 
 
-def _faces_to_triangles(faces, n_vertices):
+def faces_to_triangles(faces, n_vertices):
     """(triangles, triangle_face) from (m, 3) triangles or (corners, loop_starts, loop_totals)."""
     if isinstance(faces, tuple) and len(faces) == 3:
         corners, starts, totals = (np.asarray(a) for a in faces)
@@ -227,7 +228,7 @@ def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
     """Validate the inputs; drop degenerate triangles (counted); label connected pieces."""
     rest = meshlib.as_vertices(vertices, "rest vertices")
     n = len(rest)
-    tris, tri_face = _faces_to_triangles(faces, n)
+    tris, tri_face = faces_to_triangles(faces, n)
     n_faces = int(tri_face.max()) + 1
     owner = np.asarray(owner)
     if owner.shape != (n_faces,) or not np.issubdtype(owner.dtype, np.integer):

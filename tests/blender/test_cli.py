@@ -112,7 +112,8 @@ def test_the_command_line_ranges_are_the_settings_ranges(extension):
     for name, (low, high) in cli.RANGES.items():
         prop = settings[name]
         assert prop.hard_min == low, name
-        assert prop.hard_max == high if high is not None else prop.hard_max > 1e30, name
+        unbounded = 2**31 - 1 if prop.type == "INT" else 1e30  # an IntProperty's largest
+        assert prop.hard_max == high if high is not None else prop.hard_max >= unbounded, name
 
 
 def test_bind_checks_the_output_folder_before_any_work(tmp_path, extension):

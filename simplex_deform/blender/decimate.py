@@ -1,0 +1,49 @@
+"""A decimated copy of a mesh for the solve (core.proxy): Blender's Decimate modifier on a
+throw-away object, keeping the vertices asked for where they are. No linear algebra."""
+
+import bpy
+import numpy as np
+
+KEEP_GROUP = "simplex_keep"
+
+
+def decimate(vertices, triangles, target_vertices, keep):
+    """(vertices, triangles) of a copy of the triangle mesh with about `target_vertices`
+    vertices, by edge collapse (the modifier's Collapse); the `keep` vertices are not
+    collapsed (a vertex group with weight 0 there, inverted, full factor)."""
+    mesh = bpy.data.meshes.new("simplex_decimate")
+    obj = None
+    try:
+        mesh.vertices.add(len(vertices))
+        mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
+        mesh.loops.add(triangles.size)
+        mesh.loops.foreach_set("vertex_index", np.asarray(triangles, np.int32).ravel())
+        mesh.polygons.add(len(triangles))
+        mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
+        mesh.update()
+        obj = bpy.data.objects.new("simplex_decimate", mesh)
+        bpy.context.scene.collection.objects.link(obj)
+        group = obj.vertex_groups.new(name=KEEP_GROUP)
+        group.add(np.nonzero(keep)[0].tolist(), 1.0, "REPLACE")
+        modifier = obj.modifiers.new("decimate", "DECIMATE")
+        modifier.decimate_type = "COLLAPSE"
+        modifier.ratio = min(1.0, target_vertices / max(len(vertices), 1))
+        modifier.use_collapse_triangulate = True
+        modifier.vertex_group = KEEP_GROUP
+        modifier.invert_vertex_group = True  # weight 1 (kept) reads as 0: not collapsed
+        modifier.vertex_group_factor = 10.0  # the most the modifier takes
+        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        result = evaluated.to_mesh()
+        try:
+            co = np.empty(3 * len(result.vertices), np.float32)
+            result.vertices.foreach_get("co", co)
+            result.calc_loop_triangles()
+            tris = np.empty(3 * len(result.loop_triangles), np.int32)
+            result.loop_triangles.foreach_get("vertices", tris)
+        finally:
+            evaluated.to_mesh_clear()
+    finally:
+        if obj is not None:
+            bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+    return co.astype(np.float64).reshape(-1, 3), tris.astype(np.int64).reshape(-1, 3)

@@ -1,0 +1,300 @@
+"""Solving a dense mesh on a decimated copy, the full mesh carried by an embedding (issue 14;
+README, "Solve Vertices").
+
+A mesh with COPY_FACTOR times more vertices than `solve_vertices` is decimated (by the caller's
+`decimate`, which keeps every vertex where faces of two owners meet, and the pins), bound on
+that copy, and each full-mesh vertex follows the copy's surface: its closest point there
+(barycentric in a copy triangle of the same connected piece) plus its offset from that point,
+held in the triangle's two edges and the interpolated vertex normal (an Embedding). Per frame
+that is one sparse product, exact for any rigid motion of the copy; the ownership boundaries,
+on which the joint bands depend (bands.py), are the full mesh's own. Small pieces (a joint
+ball, an eye) are not decimated: their vertices are the copy's.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from . import deformer
+from . import mesh as meshlib
+from .errors import InvalidInputError
+
+DEFAULT_SOLVE_VERTICES = 20000  # README, "Solve Vertices": within 0.5% on every mesh measured
+SMALL_PIECE = 1000  # a piece with fewer vertices is solved as it is
+# A copy only for a mesh at least this many times larger: below, the embedding's cost eats
+# what the smaller solve saves (bench --blender: CesiumMan 37k on a 20k copy, 12.2 ms a frame
+# against 11.8 ms for every vertex, the plain settings 5.6 against 2.4 ms).
+COPY_FACTOR = 2.0
+CANDIDATES = 8  # copy triangles tried per vertex for its closest point (nearest centroids)
+
+
+def kept_vertices(n_vertices, triangles, triangle_owner, pins=()):
+    """(n,) bool: the vertices a decimation must keep: where faces of different owners meet
+    (no owner, -1, counts as one), and the pins."""
+    lo = np.full(n_vertices, np.iinfo(np.int64).max)
+    hi = np.full(n_vertices, np.iinfo(np.int64).min)
+    corner_owner = np.repeat(np.asarray(triangle_owner, np.int64), 3)
+    np.minimum.at(lo, triangles.ravel(), corner_owner)
+    np.maximum.at(hi, triangles.ravel(), corner_owner)
+    keep = (lo < hi) & (hi > np.iinfo(np.int64).min)
+    keep[np.asarray(pins, np.int64)] = True
+    return keep
+
+
+def closest_barycentrics(p, a, b, c):
+    """(k, 3) barycentric coordinates of the closest point to each p on triangle (a, b, c)
+    (Ericson, Real-Time Collision Detection §5.1.5), every region at once."""
+    ab, ac = b - a, c - a
+    d1, d2 = (ab * (p - a)).sum(1), (ac * (p - a)).sum(1)
+    d3, d4 = (ab * (p - b)).sum(1), (ac * (p - b)).sum(1)
+    d5, d6 = (ab * (p - c)).sum(1), (ac * (p - c)).sum(1)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v, w = vb / denom, vc / denom
+        out = np.stack([1.0 - v - w, v, w], axis=1)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        t_ac = d2 / (d2 - d6)
+        t_ab = d1 / (d1 - d3)
+    zero = np.zeros(len(p))
+    regions = [  # later regions win (vertices last), as in Ericson's order of tests
+        ((va <= 0) & (d4 >= d3) & (d5 >= d6), (zero, 1.0 - t_bc, t_bc)),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), (1.0 - t_ac, zero, t_ac)),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), (1.0 - t_ab, t_ab, zero)),
+        ((d6 >= 0) & (d5 <= d6), (zero, zero, zero + 1.0)),
+        ((d3 >= 0) & (d4 <= d3), (zero, zero + 1.0, zero)),
+        ((d1 <= 0) & (d2 <= 0), (zero + 1.0, zero, zero)),
+    ]
+    for mask, coords in regions:
+        out[mask] = np.stack(coords, axis=1)[mask]
+    return np.nan_to_num(out, nan=1.0 / 3.0)
+
+
+@dataclass
+class Embedding:
+    """Full-mesh positions from the copy's: x = [L | diag(c) B] [x_copy; n_copy] (module
+    docstring), n_copy the copy's unit area-weighted vertex normals."""
+
+    matrix: sp.csr_matrix  # (n_full, 2 n_copy)
+    triangles: np.ndarray  # (m, 3) the copy's
+    incidence: sp.csr_matrix  # (n_copy, m): vertex normals from the faces'
+
+    def normals(self, x):
+        """(n_copy, 3) unit area-weighted vertex normals of the copy at positions x,
+        coordinate by coordinate (2.8x faster than on rows)."""
+        xt = x.T
+        p0 = xt[:, self.triangles[:, 0]]
+        e1, e2 = xt[:, self.triangles[:, 1]] - p0, xt[:, self.triangles[:, 2]] - p0
+        face = np.empty((len(self.triangles), 3))
+        face[:, 0] = e1[1] * e2[2] - e1[2] * e2[1]
+        face[:, 1] = e1[2] * e2[0] - e1[0] * e2[2]
+        face[:, 2] = e1[0] * e2[1] - e1[1] * e2[0]
+        n = self.incidence @ face
+        length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
+        return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+    def apply(self, x):
+        """(n_full, 3) positions for the copy's (n_copy, 3)."""
+        return self.matrix @ np.concatenate([x, self.normals(x)])
+
+
+def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None):
+    """The Embedding of `points` (n, 3) on the copy's surface: each point's closest point on a
+    triangle of its own piece (point_piece, copy_piece (m,) per copy triangle). exact: (n,)
+    the copy vertex each point is (-1: none), taken as it is."""
+    n, n_copy = len(points), len(copy)
+    exact = np.full(n, -1, np.int64) if exact is None else np.asarray(exact, np.int64)
+    host = np.zeros(n, np.int64)
+    bary = np.zeros((n, 3))
+    live = ~meshlib.degenerate_triangles(copy, copy_triangles)
+    for piece in np.unique(point_piece[exact < 0]):
+        todo = np.nonzero((point_piece == piece) & (exact < 0))[0]
+        faces = np.nonzero((copy_piece == piece) & live)[0]
+        if not len(faces):
+            raise InvalidInputError(f"the decimated copy lost a piece of the mesh ({len(todo)} "
+                                    "vertices): solve it at full resolution")
+        host[todo], bary[todo] = closest_on(points[todo], copy, copy_triangles, faces)
+    tri = copy_triangles[host]
+    incidence = sp.csr_matrix(
+        (np.ones(copy_triangles.size), (copy_triangles.ravel(),
+                                         np.repeat(np.arange(len(copy_triangles)), 3))),
+        shape=(n_copy, len(copy_triangles)))
+    embedding = Embedding(None, copy_triangles, incidence)
+    normal = np.einsum("ki,kic->kc", bary, embedding.normals(copy)[tri])
+    e1, e2 = copy[tri[:, 1]] - copy[tri[:, 0]], copy[tri[:, 2]] - copy[tri[:, 0]]
+    offset = points - np.einsum("ki,kic->kc", bary, copy[tri])
+    # offset = s e1 + t e2 + h n, at rest; where the frame is flat (n lost), the normal only.
+    frame = np.stack([e1, e2, normal], axis=2)
+    solvable = np.abs(np.linalg.det(frame)) > 1e-12 * np.linalg.norm(e1, axis=1) ** 3
+    coef = np.zeros((n, 3))
+    coef[solvable] = np.linalg.solve(frame[solvable], offset[solvable][:, :, None])[:, :, 0]
+    coef[~solvable, 2] = (offset[~solvable] * normal[~solvable]).sum(axis=1)
+    # L: bary + s (x1 - x0) + t (x2 - x0) on the host's corners; then h times the normals.
+    weights = bary + np.stack([-coef[:, 0] - coef[:, 1], coef[:, 0], coef[:, 1]], axis=1)
+    rows = np.repeat(np.arange(n), 3)
+    data = [weights.ravel(), (bary * coef[:, 2:]).ravel()]
+    cols = [tri.ravel(), n_copy + tri.ravel()]
+    fixed = exact >= 0  # the copy's own vertices: one 1 each, no normal term
+    keep = np.repeat(~fixed, 3)
+    matrix = sp.csr_matrix(
+        (np.concatenate([data[0][keep], data[1][keep], np.ones(int(fixed.sum()))]),
+         (np.concatenate([rows[keep], rows[keep], np.nonzero(fixed)[0]]),
+          np.concatenate([cols[0][keep], cols[1][keep], exact[fixed]]))),
+        shape=(n, 2 * n_copy))
+    matrix.eliminate_zeros()
+    embedding.matrix = matrix
+    return embedding
+
+
+class ProxyDeformer:
+    """A SimplexDeformer bound on a decimated copy, read through an Embedding: the same calls
+    (deform, report, skeleton, drivers), positions of the full mesh."""
+
+    def __init__(self, copy_deformer, embedding, rest, triangles, triangle_face, rigid_bone):
+        self.copy = copy_deformer
+        self.embedding = embedding
+        self.rest, self.triangles, self.triangle_face = rest, triangles, triangle_face
+        self.rigid_bone = rigid_bone
+        self.dim = 3
+        self.skeleton, self.drivers = copy_deformer.skeleton, copy_deformer.drivers
+        self.settings, self.report = copy_deformer.settings, copy_deformer.report
+        self.report.solve_vertices = len(copy_deformer.rest)
+
+    @property
+    def free_matrix(self):
+        return self.copy.free_matrix
+
+    @property
+    def phi(self):
+        return self.copy.phi
+
+    @property
+    def split(self):
+        return self.copy.split
+
+    def deform(self, bone_transforms=None, external_transforms=None, path=None):
+        return self.embedding.apply(self.copy.deform(bone_transforms, external_transforms, path))
+
+
+def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *, pins=None,
+                   pin_drivers=None, progress=None, **options):
+    """deformer.bind, on a copy decimated to about `solve_vertices` vertices when the mesh has
+    COPY_FACTOR times more and a large piece of it bends (module docstring); else
+    deformer.bind itself. decimate(vertices, triangles, target_vertices, keep) -> (vertices,
+    triangles) of a copy that keeps the `keep` vertices where they are (the Blender layer's
+    Decimate modifier)."""
+    rest = meshlib.as_vertices(vertices, "rest vertices")
+    n = len(rest)
+    pins = np.zeros(0, np.int64) if pins is None else np.asarray(pins, np.int64)
+
+    def bind_as_it_is():
+        return deformer.bind(vertices, faces, owner, skeleton, pins=pins, pin_drivers=pin_drivers,
+                             progress=progress, **options)
+
+    if not solve_vertices or n < COPY_FACTOR * solve_vertices or options.get("dim") == 2 or \
+            meshlib.is_planar_xy(rest):
+        return bind_as_it_is()
+    tris, tri_face = deformer.faces_to_triangles(faces, n)
+    tri_owner = np.asarray(owner)[tri_face].astype(np.int64)
+    mesh = _Pieces(n, tris, tri_owner, pins)
+    in_large = mesh.large[mesh.piece]
+    target = max(solve_vertices - int((~in_large).sum()), SMALL_PIECE)
+    if not mesh.large.any() or target >= int(in_large.sum()):
+        return bind_as_it_is()
+    say = progress or (lambda fraction, text: None)
+    say(0.0, "decimating")
+    copy = _decimated_copy(rest, tris, tri_owner, mesh, target, kept_vertices(
+        n, tris, tri_owner, pins), decimate)
+    if copy is None or not np.all(copy.exact[pins] >= 0):
+        return bind_as_it_is()  # a pin did not survive the decimation
+    say(0.2, "binding the decimated copy")
+    copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
+                                  pins=copy.exact[pins], pin_drivers=pin_drivers,
+                                  progress=lambda f, text: say(0.2 + 0.7 * f, text), **options)
+    say(0.9, "embedding")
+    embedding = embed(rest, mesh.piece, copy.vertices, copy.triangles, copy.piece, copy.exact)
+    copy_deformer.report.faces = int(tri_face.max()) + 1
+    say(1.0, "bound")
+    return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone())
+
+
+class _Pieces:
+    """The connected pieces of a triangle mesh: which bend (more than one owner, or a pin) and
+    are large enough to decimate; the rest move exactly with their one bone or stay as they
+    are."""
+
+    def __init__(self, n, tris, tri_owner, pins):
+        _, self.piece = meshlib.connected_components(n, tris)
+        self.tri_piece = self.piece[tris[:, 0]]
+        sizes = np.bincount(self.piece)
+        self.lo = np.full(len(sizes), np.iinfo(np.int64).max)
+        self.hi = np.full(len(sizes), np.iinfo(np.int64).min)
+        np.minimum.at(self.lo, self.tri_piece, tri_owner)
+        np.maximum.at(self.hi, self.tri_piece, tri_owner)
+        self.pinned = np.zeros(len(sizes), bool)
+        self.pinned[self.piece[pins]] = True
+        self.large = (sizes >= SMALL_PIECE) & ((self.lo < self.hi) | self.pinned)
+
+    def rigid_bone(self):
+        """(n,) the one bone of each vertex's piece when it moves exactly with it, else -1."""
+        rigid = (self.lo == self.hi) & (self.lo >= 0) & ~self.pinned
+        return np.where(rigid[self.piece], self.lo[self.piece], -1)
+
+
+@dataclass
+class _Copy:
+    vertices: np.ndarray
+    triangles: np.ndarray
+    owner: np.ndarray  # (m,) per copy triangle
+    piece: np.ndarray  # (m,) the full mesh's piece of each copy triangle
+    exact: np.ndarray  # (n,) the copy vertex each full-mesh vertex is, -1: none
+
+
+def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
+    """The copy: the large pieces decimated to `target` vertices, keeping `keep`; the small
+    pieces as they are. Each decimated triangle takes the owner and piece of the full mesh's
+    triangle nearest its centroid (the kept boundaries make that its side of each boundary)."""
+    n = len(rest)
+    in_large = mesh.large[mesh.piece]
+    large_tris = mesh.large[mesh.tri_piece]
+    large_vertices, small_vertices = np.nonzero(in_large)[0], np.nonzero(~in_large)[0]
+    local = np.full(n, -1, np.int64)
+    local[large_vertices] = np.arange(len(large_vertices))
+    dec_v, dec_t = decimate(rest[large_vertices], local[tris[large_tris]], target,
+                            keep[large_vertices])
+    dec_v, dec_t = np.asarray(dec_v, np.float64), np.asarray(dec_t, np.int64)
+    if not len(dec_t):
+        return None
+    exact = np.full(n, -1, np.int64)
+    exact[small_vertices] = len(dec_v) + np.arange(len(small_vertices))
+    kept = large_vertices[keep[large_vertices]]
+    dist, at = cKDTree(dec_v).query(rest[kept])
+    found = dist <= 1e-7 * meshlib.bounding_diagonal(rest)  # kept where they were
+    exact[kept[found]] = at[found]
+    nearest, _ = closest_on(dec_v[dec_t].mean(axis=1), rest, tris, np.nonzero(large_tris)[0])
+    return _Copy(np.concatenate([dec_v, rest[small_vertices]]),
+                 np.concatenate([dec_t, exact[tris[~large_tris]]]),
+                 np.concatenate([tri_owner[nearest], tri_owner[~large_tris]]),
+                 np.concatenate([mesh.tri_piece[nearest], mesh.tri_piece[~large_tris]]),
+                 exact)
+
+
+def closest_on(points, vertices, triangles, among):
+    """(host, barycentrics): per point, the triangle of `among` (indices into triangles) whose
+    surface is nearest, of the CANDIDATES with the nearest centroids, and the closest point's
+    barycentric coordinates there."""
+    k = min(CANDIDATES, len(among))
+    _, near = cKDTree(vertices[triangles[among]].mean(axis=1)).query(points, k=k)
+    near = among[near.reshape(len(points), k)]
+    best = np.full(len(points), np.inf)
+    host, bary = near[:, 0].copy(), np.zeros((len(points), 3))
+    for j in range(k):
+        tri = triangles[near[:, j]]
+        b = closest_barycentrics(points, *(vertices[tri[:, i]] for i in range(3)))
+        dist = np.linalg.norm(points - np.einsum("ki,kic->kc", b, vertices[tri]), axis=1)
+        better = dist < best
+        best[better] = dist[better]
+        host[better], bary[better] = near[better, j], b[better]
+    return host, bary

@@ -1,0 +1,85 @@
+"""Solve Vertices (core.proxy): a dense mesh is solved on a decimated copy that keeps every
+owner boundary, and the full mesh follows the copy's surface. Against every vertex solved it
+stays within the issue's bound, 0.5% of the mesh's size, on every frame."""
+
+import bmesh
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from blender_helpers import (
+    bind,
+    blender_bone_maps,
+    evaluated_positions,
+    import_rig,
+    rest_positions,
+)
+
+
+def _dense_cesium_man(levels=2):
+    """CesiumMan merged at its seams and each triangle split in four `levels` times, smoothing
+    the new vertices onto a rounder surface than the shipped facets (37k vertices at 2)."""
+    obj, arm = import_rig("CesiumMan")
+    bm = bmesh.new()
+    bm.from_mesh(obj.data)
+    bmesh.ops.remove_doubles(bm, verts=bm.verts, dist=1e-4)
+    for _ in range(levels):
+        bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=1, use_grid_fill=True, smooth=1.0)
+    bm.to_mesh(obj.data)
+    bm.free()
+    return obj, arm
+
+
+def _frames(obj, frames):
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(f)
+        out.append(evaluated_positions(obj))
+    return np.stack(out)
+
+
+def test_a_dense_mesh_solved_on_its_copy_stays_within_half_a_percent(empty_scene):
+    obj, arm = _dense_cesium_man()
+    s = obj.simplex_deform
+    s.solve_vertices = 15000  # a copy for 37k vertices (the default's copies begin at 40k)
+    assert bind(obj, arm) == {"FINISHED"}
+    copy = s.status_solve_vertices
+    assert abs(copy - s.solve_vertices) < 0.05 * s.solve_vertices
+    frames = range(1, 60, 6)
+    on_copy = _frames(obj, frames)
+    s.solve_vertices = 0  # every vertex: the binding is made again
+    bpy.context.scene.frame_set(2)
+    assert s.status_solve_vertices == 0 and s.last_error == ""
+    full = _frames(obj, frames)
+    size = np.linalg.norm(np.ptp(rest_positions(obj), axis=0))
+    deviation = np.linalg.norm(on_copy - full, axis=2).max(axis=1) / size
+    assert np.abs(full - rest_positions(obj)).max() > 0.05 * size  # the walk moves it
+    assert deviation.max() < 0.005, deviation
+    print(f"dense CesiumMan: {len(obj.data.vertices)} vertices on a copy of {copy}, "
+          f"worst frame {100 * deviation.max():.2f}% off")
+
+
+def test_a_small_rigid_piece_beside_a_dense_skin_stays_exactly_on_its_bone(empty_scene):
+    """A cube (an eye, a button) in the same mesh, weighed wholly on the head bone: too small
+    to decimate, solved as it is, one bone's: exactly that bone's motion on every frame."""
+    obj, arm = _dense_cesium_man()
+    bm = bmesh.new()
+    bm.from_mesh(obj.data)
+    first = len(bm.verts)
+    bmesh.ops.create_cube(bm, size=0.05, matrix=Matrix.Translation((0.0, 0.0, 1.6)))
+    bm.to_mesh(obj.data)
+    bm.free()
+    cube = np.arange(first, len(obj.data.vertices))
+    head = max(arm.data.bones, key=lambda b: b.head_local.z).name  # the topmost bone
+    for group in obj.vertex_groups:
+        group.remove(cube.tolist())
+    obj.vertex_groups[head].add(cube.tolist(), 1.0, "REPLACE")
+    obj.simplex_deform.solve_vertices = 15000
+    assert bind(obj, arm) == {"FINISHED"}
+    assert obj.simplex_deform.status_solve_vertices > 0
+    rest = rest_positions(obj)[cube]
+    for f in (10, 30, 50):
+        bpy.context.scene.frame_set(f)
+        m = blender_bone_maps(obj, arm, [head])[0]
+        expected = rest @ m[:, :3].T + m[:, 3]
+        assert np.abs(evaluated_positions(obj)[cube] - expected).max() < 1e-5

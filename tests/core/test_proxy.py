@@ -1,0 +1,73 @@
+"""Solving a dense mesh on a decimated copy (core.proxy): the embedding that carries the full
+mesh, the vertices a decimation keeps, and when a copy is not made."""
+
+import numpy as np
+import pytest
+
+from simplex_deform.core import proxy, shapes
+from simplex_deform.core.deformer import SimplexDeformer
+
+from helpers import random_rigid
+
+
+@pytest.fixture
+def tubes():
+    """A fine tube and a coarse one as its copy: the fine vertices lie off the copy's facets
+    (an octagon's chords), so every offset is carried, not just the barycentrics."""
+    fine = shapes.tube(rings=41, sides=32, radius=0.25, length=2.0)
+    copy = shapes.tube(rings=11, sides=8, radius=0.25, length=2.0)
+    return fine, copy
+
+
+def test_the_embedding_gives_back_the_rest_mesh_and_moves_rigidly_with_its_copy(tubes, rng):
+    (v, _), (cv, ct) = tubes
+    e = proxy.embed(v, np.zeros(len(v), int), cv, ct, np.zeros(len(ct), int))
+    assert np.abs(e.apply(cv) - v).max() < 1e-12
+    assert e.matrix.getnnz(axis=1).max() <= 6  # three corners, and their normals
+    m = random_rigid(rng)
+    moved = e.apply(cv @ m[:, :3].T + m[:, 3])
+    assert np.abs(moved - (v @ m[:, :3].T + m[:, 3])).max() < 1e-12
+
+
+def test_the_embedding_follows_a_bent_copy_smoothly(tubes):
+    """Bend the copy 90° about x at mid-length: the fine tube's vertices stay as near the bent
+    copy's surface as they were to the straight one (the offsets are an octagon's sagittas,
+    8% of the radius), and no edge is torn apart."""
+    (v, t), (cv, ct) = tubes
+    e = proxy.embed(v, np.zeros(len(v), int), cv, ct, np.zeros(len(ct), int))
+    angle = np.clip(cv[:, 2] - 0.5, 0.0, 1.0) * np.pi / 2  # a smooth bend over z in 0.5..1.5
+    radius = 1.0 / (np.pi / 2)
+    bent = cv.copy()
+    bent[:, 1] = np.where(cv[:, 2] < 0.5, cv[:, 1],
+                          (radius + cv[:, 1]) * np.cos(angle) - radius)
+    bent[:, 2] = np.where(cv[:, 2] < 0.5, cv[:, 2], 0.5 + (radius + cv[:, 1]) * np.sin(angle))
+    x = e.apply(bent)
+    edges = np.linalg.norm(x[t[:, 0]] - x[t[:, 1]], axis=1)
+    rest_edges = np.linalg.norm(v[t[:, 0]] - v[t[:, 1]], axis=1)
+    assert (edges / rest_edges).max() < 2.0  # no vertex left behind on the straight copy
+    def off_surface(points, copy):
+        host, bary = proxy.closest_on(points, copy, ct, np.arange(len(ct)))
+        return np.linalg.norm(points - np.einsum("ki,kic->kc", bary, copy[ct[host]]), axis=1)
+
+    assert off_surface(x, bent).max() < 2.0 * off_surface(v, cv).max()
+
+
+def test_a_decimation_keeps_owner_boundaries_and_pins():
+    v, t = shapes.tube(rings=5, sides=4, length=2.0)
+    owner = np.where(v[t].mean(axis=1)[:, 2] < 1.0, 0, 1)
+    keep = proxy.kept_vertices(len(v), t, owner, pins=[0])
+    boundary = np.intersect1d(t[owner == 0], t[owner == 1])
+    assert set(np.nonzero(keep)[0]) == set(boundary) | {0}
+
+
+def test_a_mesh_within_solve_vertices_is_bound_as_it_is(tubes):
+    (v, t), _ = tubes
+    sk = shapes.chain_skeleton(2)
+
+    def refuse(*_args):
+        raise AssertionError("nothing to decimate")
+
+    d = proxy.bind_decimated(v, t, shapes.nearest_bone_owner(v, t, sk), sk, refuse, len(v))
+    assert isinstance(d, SimplexDeformer) and d.report.solve_vertices == 0
+    rigid = proxy.bind_decimated(v, t, np.zeros(len(t), int), sk, refuse, 100)
+    assert isinstance(rigid, SimplexDeformer)  # one bone owns it all: nothing bends
