@@ -208,7 +208,7 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     copy = _decimated_copy(rest, tris, tri_owner, mesh, target, kept_vertices(
         n, tris, tri_owner, pins), decimate)
     if copy is None or not np.all(copy.exact[pins] >= 0):
-        return bind_as_it_is()  # a pin did not survive the decimation
+        return bind_as_it_is()  # a piece or a pin did not survive the decimation
     say(0.2, "binding the decimated copy")
     copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
                                   pins=copy.exact[pins], pin_drivers=pin_drivers,
@@ -274,6 +274,9 @@ def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
     found = dist <= 1e-7 * meshlib.bounding_diagonal(rest)  # kept where they were
     exact[kept[found]] = at[found]
     nearest, _ = closest_on(dec_v[dec_t].mean(axis=1), rest, tris, np.nonzero(large_tris)[0])
+    live = ~meshlib.degenerate_triangles(dec_v, dec_t)
+    if not np.isin(np.nonzero(mesh.large)[0], mesh.tri_piece[nearest[live]]).all():
+        return None  # a piece lost to the decimation: nothing to carry it
     return _Copy(np.concatenate([dec_v, rest[small_vertices]]),
                  np.concatenate([dec_t, exact[tris[~large_tris]]]),
                  np.concatenate([tri_owner[nearest], tri_owner[~large_tris]]),

@@ -83,3 +83,23 @@ def test_a_small_rigid_piece_beside_a_dense_skin_stays_exactly_on_its_bone(empty
         m = blender_bone_maps(obj, arm, [head])[0]
         expected = rest @ m[:, :3].T + m[:, 3]
         assert np.abs(evaluated_positions(obj)[cube] - expected).max() < 1e-5
+
+
+def test_pins_on_a_dense_mesh_are_kept_by_the_copy_and_stay_put(empty_scene):
+    """Pinned vertices survive the decimation where they are, so a pin at rest stays exactly
+    at rest while the walk moves everything else."""
+    obj, arm = _dense_cesium_man()
+    s = obj.simplex_deform
+    s.solve_vertices, s.pin_target = 15000, "REST"
+    rest = rest_positions(obj)
+    feet = np.nonzero(rest[:, 2] < np.percentile(rest[:, 2], 0.5))[0]  # the lowest soles
+    group = obj.vertex_groups.new(name=s.pin_group)
+    group.add(feet.tolist(), 1.0, "REPLACE")
+    assert bind(obj, arm) == {"FINISHED"}
+    assert s.status_solve_vertices > 0
+    size = np.linalg.norm(np.ptp(rest, axis=0))
+    for f in (10, 30, 50):
+        bpy.context.scene.frame_set(f)
+        x = evaluated_positions(obj)
+        assert np.abs(x[feet] - rest[feet]).max() < 1e-6 * size
+        assert np.abs(x - rest).max() > 0.05 * size
