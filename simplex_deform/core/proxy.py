@@ -27,7 +27,7 @@ SMALL_PIECE = 1000  # a piece with fewer vertices is solved as it is
 # what the smaller solve saves (bench --blender: CesiumMan 37k on a 20k copy, 12.2 ms a frame
 # against 11.8 ms for every vertex, the plain settings 5.6 against 2.4 ms).
 COPY_FACTOR = 2.0
-CANDIDATES = 8  # copy triangles tried per vertex for its closest point (nearest centroids)
+CANDIDATES = 4  # copy triangles tried per vertex for its closest point (nearest centroids)
 
 
 def kept_vertices(n_vertices, triangles, triangle_owner, pins=()):
