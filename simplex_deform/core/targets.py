@@ -1052,7 +1052,12 @@ def _stretched_axes(drivers, chains, limb):
     return (maps[:, 0] * d[0] + maps[:, 1] * d[1] + maps[:, 2] * d[2]).T
 
 
-SQUEEZE_FLOOR = 0.3
+# The least a band face may shrink along the limb (_stretch_share). Measured with bench --quality
+# and the real-character test (README, "Defaults and why"): 0.3 / 0.35 / 0.45 / 0.55 win
+# 37 / 37 / 38 / 39 of the 40 rows, 0.35 with less distortion than 0.3 on 22 rows and more on
+# none; the test character's pieces land 1.39 / 1.64 / 2.38% of its size from Blender's result
+# (0.4: 2.01%), and the test allows 2%.
+SQUEEZE_FLOOR = 0.35
 
 
 def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits=None):

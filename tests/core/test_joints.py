@@ -138,10 +138,14 @@ def test_a_rigid_piece_spanning_nothing_is_not_twisted():
 
 
 @pytest.mark.parametrize("degrees", [60.0, 90.0])
-def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees):
+def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees, monkeypatch):
     """A band wide enough not to fold rounds the bend, and the limb's end, integrated from
     rotations only, lands off its bone; the bent-beam stretch (targets._bend_parameters)
-    shortens the band's inside so that the end lands where the bone puts it."""
+    shortens the band's inside so that the end lands where the bone puts it. (The squeeze
+    floor, which trades some of that for less squeeze, is off here: its own test follows.)"""
+    from simplex_deform.core import targets
+
+    monkeypatch.setattr(targets, "SQUEEZE_FLOOR", -np.inf)
     v, t = shapes.tube(rings=40, sides=16, radius=0.25, length=2.0)
     sk = shapes.chain_skeleton(2, 2.0)
     owner = shapes.nearest_bone_owner(v, t, sk)
@@ -153,7 +157,7 @@ def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees):
         d = bind(v, t, owner, sk, **{**DEFAULTS, "bend_stretch": stretch})
         off[stretch] = np.linalg.norm(d.deform(transforms)[end] - placed, axis=1).mean()
     assert off[0.0] > 0.1  # without it the end lands 5-12% of the tube's length off
-    assert off[1.0] < 0.2 * off[0.0], off
+    assert off[1.0] < 0.1 * off[0.0], off  # 0.065 and 0.067 of it
 
 
 @pytest.mark.parametrize("degrees", [60.0, 90.0])
