@@ -60,6 +60,7 @@ class BindSummary:
     unused_bones: list = field(default_factory=list)  # names
     rig_exact: bool = False  # Blender's Armature modifier gives exactly this result
     solve_vertices: int = 0  # the decimated copy's vertices (0: every vertex is solved)
+    vertices: int = 0  # the mesh's own, seams merged
 
     def line(self):
         pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
@@ -67,7 +68,8 @@ class BindSummary:
         text = (f"bound '{self.name}': {self.faces} faces, {bones}, "
                 f"{pieces} ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
         if self.solve_vertices:
-            text += f"; solved on a copy of {self.solve_vertices} vertices (Solve Vertices)"
+            text += (f"; solved on a copy of {self.solve_vertices} of its {self.vertices} "
+                     "vertices (Solve Vertices)")
         if self.ownership:
             text += f"; owners: {self.ownership}"
         if self.rig_exact:
@@ -151,7 +153,7 @@ def bind_object(obj, progress=None, record_rest=False):
     summary.faces, summary.bones = len(obj.data.polygons), len(names)
     summary.seconds = time.perf_counter() - t0
     summary.path, summary.pieces, summary.rigid_pieces = r.path, r.pieces, r.rigid_pieces
-    summary.solve_vertices = r.solve_vertices
+    summary.solve_vertices, summary.vertices = r.solve_vertices, len(bound.mesh.vertices)
     summary.unused_bones = [names[b] for b in r.unused_bones]
     s.is_bound = True
     s.status_faces, s.status_bones = summary.faces, summary.bones

@@ -1,5 +1,10 @@
 """A decimated copy of a mesh for the solve (core.proxy): Blender's Decimate modifier on a
-throw-away object, keeping the vertices asked for where they are. No linear algebra."""
+throw-away object in a throw-away scene, keeping the vertices asked for where they are. No
+linear algebra.
+
+The scene is its own: evaluating the object in the user's scene ran the depsgraph handlers,
+which bound the mesh again from inside its own bind (a file opened and played, rendered or
+baked never returned), and a render must not see objects come and go in its scene."""
 
 import bpy
 import numpy as np
@@ -13,6 +18,7 @@ def decimate(vertices, triangles, target_vertices, keep):
     collapsed (a vertex group with weight 0 there, inverted, full factor)."""
     mesh = bpy.data.meshes.new("simplex_decimate")
     obj = None
+    scene = bpy.data.scenes.new("simplex_decimate")
     try:
         mesh.vertices.add(len(vertices))
         mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
@@ -22,7 +28,7 @@ def decimate(vertices, triangles, target_vertices, keep):
         mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
         mesh.update()
         obj = bpy.data.objects.new("simplex_decimate", mesh)
-        bpy.context.scene.collection.objects.link(obj)
+        scene.collection.objects.link(obj)
         group = obj.vertex_groups.new(name=KEEP_GROUP)
         group.add(np.nonzero(keep)[0].tolist(), 1.0, "REPLACE")
         modifier = obj.modifiers.new("decimate", "DECIMATE")
@@ -32,18 +38,20 @@ def decimate(vertices, triangles, target_vertices, keep):
         modifier.vertex_group = KEEP_GROUP
         modifier.invert_vertex_group = True  # weight 1 (kept) reads as 0: not collapsed
         modifier.vertex_group_factor = 10.0  # the most the modifier takes
-        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-        result = evaluated.to_mesh()
-        try:
-            co = np.empty(3 * len(result.vertices), np.float32)
-            result.vertices.foreach_get("co", co)
-            result.calc_loop_triangles()
-            tris = np.empty(3 * len(result.loop_triangles), np.int32)
-            result.loop_triangles.foreach_get("vertices", tris)
-        finally:
-            evaluated.to_mesh_clear()
+        with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+            evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            result = evaluated.to_mesh()
+            try:
+                co = np.empty(3 * len(result.vertices), np.float32)
+                result.vertices.foreach_get("co", co)
+                result.calc_loop_triangles()
+                tris = np.empty(3 * len(result.loop_triangles), np.int32)
+                result.loop_triangles.foreach_get("vertices", tris)
+            finally:
+                evaluated.to_mesh_clear()
     finally:
         if obj is not None:
             bpy.data.objects.remove(obj)
         bpy.data.meshes.remove(mesh)
+        bpy.data.scenes.remove(scene)
     return co.astype(np.float64).reshape(-1, 3), tris.astype(np.int64).reshape(-1, 3)

@@ -2,6 +2,9 @@
 owner boundary, and the full mesh follows the copy's surface. Against every vertex solved it
 stays within the issue's bound, 0.5% of the mesh's size, on every frame."""
 
+import subprocess
+import sys
+
 import bmesh
 import bpy
 import numpy as np
@@ -14,6 +17,13 @@ from blender_helpers import (
     import_rig,
     rest_positions,
 )
+
+
+def run(*args):
+    """The command line in a fresh process (tests/blender/test_cli.py's way)."""
+    done = subprocess.run([sys.executable, "-m", "simplex_deform", *map(str, args)],
+                          capture_output=True, text=True, timeout=600)
+    return done.returncode, done.stdout, done.stderr
 
 
 def _dense_cesium_man(levels=2):
@@ -103,3 +113,28 @@ def test_pins_on_a_dense_mesh_are_kept_by_the_copy_and_stay_put(empty_scene):
         x = evaluated_positions(obj)
         assert np.abs(x[feet] - rest[feet]).max() < 1e-6 * size
         assert np.abs(x - rest).max() > 0.05 * size
+
+
+def test_a_saved_file_solved_on_a_copy_plays_renders_and_binds_again(empty_scene, tmp_path):
+    """The copy is made again whenever the binding is (a file opened, a Bind pressed again, a
+    render or bake from the command line). Decimating in the user's scene ran the depsgraph
+    handlers, which bound the mesh again from inside its own bind: none of these returned."""
+    obj, arm = _dense_cesium_man()
+    obj.simplex_deform.solve_vertices = 15000
+    assert bind(obj, arm) == {"FINISHED"}
+    name = obj.name
+    path = tmp_path / "dense.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects[name]
+    rest = rest_positions(obj)
+    bpy.context.scene.frame_set(30)  # the binding is rebuilt here, copy and all
+    s = obj.simplex_deform
+    assert s.last_error == "" and s.status_solve_vertices > 0
+    assert [sc.name for sc in bpy.data.scenes] == ["Scene"]  # the copy's scene is gone
+    moved = evaluated_positions(obj)
+    assert np.isfinite(moved).all() and np.abs(moved - rest).max() > 0.05 * np.ptp(rest).max()
+    assert bind(obj) == {"FINISHED"}  # bound again, while bound
+    code, _, err = run("render", path, "--frames", "30:30", "--out", tmp_path / "frames")
+    assert code == 0, err
+    assert (tmp_path / "frames" / "frame_0030.png").exists()
