@@ -157,6 +157,8 @@ SETTINGS = {"defaults": {}, "every vertex": {"solve_vertices": 0}, "bone band": 
 # The defaults on a decimated copy (Solve Vertices) against every vertex solved: the largest
 # distance of a vertex on any timed frame, in % of the mesh's size (the bound: 0.5%).
 COPY_CHECK = ("defaults", "every vertex")
+# The characters are far below Solve Vertices: "every vertex" would be the defaults again.
+CHARACTER_SETTINGS = tuple(s for s in SETTINGS if s != "every vertex")
 
 
 def _header(first, settings, rest):
@@ -340,8 +342,7 @@ def measure_character(name, data_dir, setting="defaults"):
             "ratio": simplex_s / armature_s, "bind_s": bind_s, **memory}
 
 
-def main_characters(data_dir, settings=tuple(s for s in SETTINGS if s not in COPY_CHECK[1:]),
-                    say=print):
+def main_characters(data_dir, settings=CHARACTER_SETTINGS, say=print):
     say(_header(["character", "meshes bound (left alone)", "vertices bound", "Blender ms/frame"],
                 settings, ["bind s ({})", "peak MB in bind", "binding MB"]))
     rows = []
