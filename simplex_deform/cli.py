@@ -93,7 +93,7 @@ def parser():
                            "the band gives back by widening the limb, 0 to 1 "
                            f"(default {DEFAULT_BEND_VOLUME:g}; 1 keeps it all)")
     bind.add_argument("--solve-vertices", type=in_range("solve_vertices", integer=True),
-                      help="solve a mesh with at least twice this many vertices on a copy "
+                      help="solve a mesh with at least three times this many vertices on a copy "
                            "decimated to about this many, 0 or more (default "
                            f"{DEFAULT_SOLVE_VERTICES}; 0 = every vertex)")
     bind.add_argument("--out", required=True, help="the .blend to write")

@@ -163,7 +163,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     solve_vertices: IntProperty(
         update=_rebind,
         name="Solve Vertices", min=0, soft_max=100000, default=DEFAULT_SOLVE_VERTICES,
-        description="A mesh with at least twice this many vertices is solved on a copy "
+        description="A mesh with at least three times this many vertices is solved on a copy "
                     "decimated to about this many (every vertex where two bones' faces meet "
                     "kept) and follows that copy's surface: frames and binds faster, within "
                     "0.5% of the mesh's size of solving every vertex on the meshes measured. "

@@ -23,10 +23,13 @@ from .errors import InvalidInputError
 
 DEFAULT_SOLVE_VERTICES = 20000  # README, "Solve Vertices": within 0.5% on every mesh measured
 SMALL_PIECE = 1000  # a piece with fewer vertices is solved as it is
-# A copy only for a mesh at least this many times larger: below, the embedding's cost eats
-# what the smaller solve saves (bench --blender: CesiumMan 37k on a 20k copy, 12.2 ms a frame
-# against 11.8 ms for every vertex, the plain settings 5.6 against 2.4 ms).
-COPY_FACTOR = 2.0
+# A copy only for a mesh at least this many times larger: below, the embedding's and the
+# decimation's cost eat what the smaller solve saves. At about 2 both lost: CesiumMan 37k on a
+# 20k copy, 12.2 ms a frame against 11.8 ms for every vertex (bench --blender; the plain
+# settings 5.6 against 2.4 ms), and 150k on a 75k copy, a 6.8 s bind against 5.5 s (a new
+# user's check). At 3 both won: 150k on a 50k copy, 25.8 against 36.9 ms a frame in the core,
+# a 3.5 against 3.8 s bind (script).
+COPY_FACTOR = 3.0
 CANDIDATES = 4  # copy triangles tried per vertex for its closest point (nearest centroids)
 
 
@@ -201,12 +204,14 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     mesh = _Pieces(n, tris, tri_owner, pins)
     in_large = mesh.large[mesh.piece]
     target = max(solve_vertices - int((~in_large).sum()), SMALL_PIECE)
-    if not mesh.large.any() or target >= int(in_large.sum()):
+    if not mesh.large.any():
         return bind_as_it_is()
+    keep = kept_vertices(n, tris, tri_owner, pins)
+    if COPY_FACTOR * max(target, int(keep[in_large].sum())) > int(in_large.sum()):
+        return bind_as_it_is()  # the boundaries alone would keep most of it: no gain
     say = progress or (lambda fraction, text: None)
     say(0.0, "decimating")
-    copy = _decimated_copy(rest, tris, tri_owner, mesh, target, kept_vertices(
-        n, tris, tri_owner, pins), decimate)
+    copy = _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate)
     if copy is None or not np.all(copy.exact[pins] >= 0):
         return bind_as_it_is()  # a piece or a pin did not survive the decimation
     say(0.2, "binding the decimated copy")

@@ -51,7 +51,7 @@ def _frames(obj, frames):
 def test_a_dense_mesh_solved_on_its_copy_stays_within_half_a_percent(empty_scene):
     obj, arm = _dense_cesium_man()
     s = obj.simplex_deform
-    s.solve_vertices = 15000  # a copy for 37k vertices (the default's copies begin at 40k)
+    s.solve_vertices = 12000  # a copy for 37k vertices (the default's copies begin at 60k)
     assert bind(obj, arm) == {"FINISHED"}
     copy = s.status_solve_vertices
     assert abs(copy - s.solve_vertices) < 0.05 * s.solve_vertices
@@ -84,7 +84,7 @@ def test_a_small_rigid_piece_beside_a_dense_skin_stays_exactly_on_its_bone(empty
     for group in obj.vertex_groups:
         group.remove(cube.tolist())
     obj.vertex_groups[head].add(cube.tolist(), 1.0, "REPLACE")
-    obj.simplex_deform.solve_vertices = 15000
+    obj.simplex_deform.solve_vertices = 12000
     assert bind(obj, arm) == {"FINISHED"}
     assert obj.simplex_deform.status_solve_vertices > 0
     rest = rest_positions(obj)[cube]
@@ -100,7 +100,7 @@ def test_pins_on_a_dense_mesh_are_kept_by_the_copy_and_stay_put(empty_scene):
     at rest while the walk moves everything else."""
     obj, arm = _dense_cesium_man()
     s = obj.simplex_deform
-    s.solve_vertices, s.pin_target = 15000, "REST"
+    s.solve_vertices, s.pin_target = 12000, "REST"
     rest = rest_positions(obj)
     feet = np.nonzero(rest[:, 2] < np.percentile(rest[:, 2], 0.5))[0]  # the lowest soles
     group = obj.vertex_groups.new(name=s.pin_group)
@@ -120,7 +120,7 @@ def test_a_saved_file_solved_on_a_copy_plays_renders_and_binds_again(empty_scene
     render or bake from the command line). Decimating in the user's scene ran the depsgraph
     handlers, which bound the mesh again from inside its own bind: none of these returned."""
     obj, arm = _dense_cesium_man()
-    obj.simplex_deform.solve_vertices = 15000
+    obj.simplex_deform.solve_vertices = 12000
     assert bind(obj, arm) == {"FINISHED"}
     name = obj.name
     path = tmp_path / "dense.blend"

@@ -71,3 +71,17 @@ def test_a_mesh_within_solve_vertices_is_bound_as_it_is(tubes):
     assert isinstance(d, SimplexDeformer) and d.report.solve_vertices == 0
     rigid = proxy.bind_decimated(v, t, np.zeros(len(t), int), sk, refuse, 100)
     assert isinstance(rigid, SimplexDeformer)  # one bone owns it all: nothing bends
+
+
+def test_a_copy_that_would_keep_most_of_the_mesh_is_not_made(tubes):
+    """Owners alternating face by face make every vertex a boundary to keep: a copy would be
+    the mesh again, slower, so the mesh is bound as it is."""
+    (v, t), _ = tubes
+    sk = shapes.chain_skeleton(2)
+
+    def refuse(*_args):
+        raise AssertionError("nothing worth decimating")
+
+    owner = np.arange(len(t)) % 2
+    d = proxy.bind_decimated(v, t, owner, sk, refuse, 100)
+    assert isinstance(d, SimplexDeformer)
