@@ -193,3 +193,22 @@ def test_a_nan_pose_is_refused_on_every_path(pieces):
     pose[1, 0, 3] = np.nan
     with pytest.raises(InvalidInputError, match="NaN or infinite"):
         binding.deform(FramePose(np.eye(4), np.eye(4), pose))
+
+
+def test_a_pose_beyond_float_range_is_refused_not_written():
+    """Bones scaled and moved by about 1e308 (Blender clamps an infinite location to 3.4e38,
+    and products of such values overflow): the solve's positions come out infinite, and the
+    frame says so instead of writing them (inf reached 36 of RiggedSimple's vertices)."""
+    from simplex_deform.core.binding import FramePose, MeshBinding
+    from simplex_deform.core.errors import InvalidInputError
+
+    v, t = shapes.tube(rings=10, sides=8, length=2.0)
+    sk = shapes.chain_skeleton(2)
+    binding = MeshBinding(bind(v, t, shapes.nearest_bone_owner(v, t, sk), sk),
+                          np.arange(len(v)), np.tile(np.eye(4), (2, 1, 1)))
+    pose = np.tile(np.eye(4), (2, 1, 1))
+    pose[:, :3, :3] *= 1e308  # finite, but the moved points overflow
+    pose[:, :3, 3] = 1.79e308
+    with np.errstate(over="ignore", invalid="ignore"), \
+            pytest.raises(InvalidInputError, match="beyond the range"):
+        binding.deform(FramePose(np.eye(4), np.eye(4), pose))
