@@ -84,19 +84,28 @@ class Embedding:
     triangles: np.ndarray  # (m, 3) the copy's
     incidence: sp.csr_matrix  # (n_copy, m): vertex normals from the faces'
 
+    def __post_init__(self):
+        self._corners = [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)]
+
     def normals(self, x):
-        """(n_copy, 3) unit area-weighted vertex normals of the copy at positions x,
-        coordinate by coordinate (2.8x faster than on rows)."""
-        xt = x.T
-        p0 = xt[:, self.triangles[:, 0]]
-        e1, e2 = xt[:, self.triangles[:, 1]] - p0, xt[:, self.triangles[:, 2]] - p0
+        """(n_copy, 3) unit area-weighted vertex normals of the copy at positions x: corners
+        gathered coordinate by coordinate, the cross product in place (4.8 -> 2.7 ms for 40k
+        triangles, measured alone)."""
+        xt = np.ascontiguousarray(x.T)
+        a, b, c = (xt.take(corner, axis=1) for corner in self._corners)
+        b -= a
+        c -= a
         face = np.empty((len(self.triangles), 3))
-        face[:, 0] = e1[1] * e2[2] - e1[2] * e2[1]
-        face[:, 1] = e1[2] * e2[0] - e1[0] * e2[2]
-        face[:, 2] = e1[0] * e2[1] - e1[1] * e2[0]
+        face[:, 0] = b[1] * c[2]
+        face[:, 0] -= b[2] * c[1]
+        face[:, 1] = b[2] * c[0]
+        face[:, 1] -= b[0] * c[2]
+        face[:, 2] = b[0] * c[1]
+        face[:, 2] -= b[1] * c[0]
         n = self.incidence @ face
-        length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+        length = np.sqrt(np.einsum("ij,ij->i", n, n))
+        length[length == 0] = np.inf  # a vertex of no area: no normal
+        return n / length[:, None]
 
     def apply(self, x):
         """(n_full, 3) positions for the copy's (n_copy, 3)."""
