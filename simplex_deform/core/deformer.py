@@ -323,10 +323,7 @@ def _piece_roles(mesh, pins):
     """Which connected pieces are rigid (DESIGN.md §1.5) and which are free."""
     tri_piece = mesh.triangle_piece
     n_pieces = int(mesh.piece.max()) + 1
-    lo = np.full(n_pieces, np.iinfo(np.int64).max)
-    hi = np.full(n_pieces, -2)
-    np.minimum.at(lo, tri_piece, mesh.owner)
-    np.maximum.at(hi, tri_piece, mesh.owner)
+    lo, hi = meshlib.owner_range(tri_piece, mesh.owner, n_pieces)
     pinned = np.zeros(n_pieces, bool)
     pinned[mesh.piece[pins]] = True
     rigid = (lo == hi) & (lo >= 0) & ~pinned

@@ -116,6 +116,16 @@ def degenerate_triangles(vertices, triangles, twice_area=None):
     return ~(twice_area > DEGENERATE_RATIO * longest2)
 
 
+def owner_range(group, owner, count):
+    """(lo, hi) per group 0..count-1: the smallest and the largest owner among its members
+    (lo > hi where it has none; lo == hi where one owner has them all)."""
+    lo = np.full(count, np.iinfo(np.int64).max)
+    hi = np.full(count, np.iinfo(np.int64).min)
+    np.minimum.at(lo, group, owner)
+    np.maximum.at(hi, group, owner)
+    return lo, hi
+
+
 def vertex_adjacency(n_vertices, triangles):
     """Symmetric sparse (n, n) adjacency of the mesh edges (1 where an edge exists)."""
     i = triangles[:, [0, 1, 2, 1, 2, 0]].ravel()

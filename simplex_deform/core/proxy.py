@@ -36,12 +36,9 @@ CANDIDATES = 4  # copy triangles tried per vertex for its closest point (nearest
 def kept_vertices(n_vertices, triangles, triangle_owner, pins=()):
     """(n,) bool: the vertices a decimation must keep: where faces of different owners meet
     (no owner, -1, counts as one), and the pins."""
-    lo = np.full(n_vertices, np.iinfo(np.int64).max)
-    hi = np.full(n_vertices, np.iinfo(np.int64).min)
-    corner_owner = np.repeat(np.asarray(triangle_owner, np.int64), 3)
-    np.minimum.at(lo, triangles.ravel(), corner_owner)
-    np.maximum.at(hi, triangles.ravel(), corner_owner)
-    keep = (lo < hi) & (hi > np.iinfo(np.int64).min)
+    lo, hi = meshlib.owner_range(triangles.ravel(),
+                                 np.repeat(np.asarray(triangle_owner, np.int64), 3), n_vertices)
+    keep = lo < hi
     keep[np.asarray(pins, np.int64)] = True
     return keep
 
@@ -243,10 +240,7 @@ class _Pieces:
         _, self.piece = meshlib.connected_components(n, tris)
         self.tri_piece = self.piece[tris[:, 0]]
         sizes = np.bincount(self.piece)
-        self.lo = np.full(len(sizes), np.iinfo(np.int64).max)
-        self.hi = np.full(len(sizes), np.iinfo(np.int64).min)
-        np.minimum.at(self.lo, self.tri_piece, tri_owner)
-        np.maximum.at(self.hi, self.tri_piece, tri_owner)
+        self.lo, self.hi = meshlib.owner_range(self.tri_piece, tri_owner, len(sizes))
         self.pinned = np.zeros(len(sizes), bool)
         self.pinned[self.piece[pins]] = True
         self.large = (sizes >= SMALL_PIECE) & ((self.lo < self.hi) | self.pinned)

@@ -209,7 +209,7 @@ def check_invertible(matrix, what, fix="give it a non-zero scale on every axis")
     mesh object") can be inverted: each 3x3 part must keep some volume (|det| against the
     product of the column lengths, 1 for a rotation, 0 for a zero scale)."""
     m = np.asarray(matrix, dtype=np.float64)
-    if not np.isfinite(m).all() or not _keeps_volume(m[..., :3, :3]).all():
+    if not invertible(m).all():
         raise SingularTransformError(
             f"{what} is scaled to zero on an axis (or flattened by its parent), so its space "
             f"cannot be mapped to the others: {fix}")
@@ -226,7 +226,7 @@ def space_maps(mesh_world, armature_world):
     matrices checked and inverted at once (a frame's fixed cost per mesh)."""
     worlds = np.stack([np.asarray(mesh_world, dtype=np.float64),
                        np.asarray(armature_world, dtype=np.float64)])
-    if not np.isfinite(worlds).all() or not _keeps_volume(worlds[:, :3, :3]).all():
+    if not invertible(worlds).all():
         check_invertible(worlds[0], "the mesh object")  # raises, naming the object
         check_invertible(worlds[1], "the armature object")
     inverse = _inverse(worlds)
