@@ -13,6 +13,8 @@ band face also carries its bend lever (`bend_lever`) for the bend stretch (targe
 over the surface, a band wider than a short bone spills into the bones beyond it, and at a
 branching joint a face is reached only by the boundaries it sits near. A band holds only the
 joint's own bones' faces: c's and its descendants', a's and its ancestors', and c's siblings'.
+A parent's face in the bands of several of its children takes a share of each, in proportion
+to its h (`sibling_shares`).
 """
 
 from dataclasses import dataclass
@@ -253,12 +255,35 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend
             out_hf.append(np.repeat(face_h, CORNERS))
     cat = _cat
     h, hf = cat(out_h, np.float64), cat(out_hf, np.float64)
+    point, joint = cat(out_p, np.int64), cat(out_j, np.int64)
+    bend = np.concatenate(out_bend) if out_bend else np.zeros((0, 4))
+    if len(point):
+        share = sibling_shares(point, joint, hf, owner[point // CORNERS], joints, anc)
+        h, hf = h * share, hf * share
+        bend = np.concatenate([bend[:, :1] * share[:, None], bend[:, 1:]], axis=1)
     if blend_map == "face":
         h = hf
     elif blend_map == "joint":
         hf = h
-    bend = np.concatenate(out_bend) if out_bend else np.zeros((0, 4))
-    return BandSamples(cat(out_p, np.int64), cat(out_j, np.int64), h, radius, width, hf, bend)
+    return BandSamples(point, joint, h, radius, width, hf, bend)
+
+
+def sibling_shares(point, joint, h_face, point_owner, joints, anc):
+    """(samples,) each parent-side sample's share among the point's bands of joints with the
+    same parent bone (siblings: a pelvis's spine, tail and legs), in proportion to their h:
+    a face blends toward the child it sits next to, not toward every child at once (composed
+    whole, the quadruped's pelvis faces turned by the sum of four half-rotations, 58° from
+    their bone at the branching pose; README, Defaults and why)."""
+    share = np.ones(len(point))
+    sel = np.nonzero(~anc[point_owner, joints.child[joint]])[0]
+    if not len(sel):
+        return share
+    h = h_face[sel]
+    _, group = np.unique(point[sel] * len(anc) + joints.parent[joint[sel]],
+                         return_inverse=True)
+    total = np.bincount(group, h)[group]
+    share[sel] = np.where(total > 0, h / np.maximum(total, 1e-300), 1.0)
+    return share
 
 
 def limb_direction(skeleton, parent, child):

@@ -376,3 +376,32 @@ def test_a_part_hidden_by_a_zero_bone_scale_collapses_as_the_rig_does():
     tip, base = vertex_owner == 2, v[:, 2] < 0.5  # the child's faces; the base, past the band
     assert np.linalg.norm(x[tip] - head, axis=1).max() < 0.01 * 3.0
     assert np.abs(x[base] - v[base]).max() < 0.02 * 3.0  # the solve pulls it in a little
+
+
+def _face_turn(c, ours, transforms, bone):
+    """Degrees between each of `bone`'s faces' target normal and the normal its bone gives."""
+    target = ours.target_points(transforms)
+    n0 = np.cross(*(c.vertices[c.triangles[:, k]] - c.vertices[c.triangles[:, 0]]
+                    for k in (1, 2)))
+    n1 = np.cross(target[:, 1] - target[:, 0], target[:, 2] - target[:, 0])
+    faces = ours.triangle_face[np.flatnonzero(
+        np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)[ours.triangle_face]
+        == c.names.index(bone))]
+    ref = n0[faces] @ transforms[c.names.index(bone), :, :3].T
+    cos = (ref * n1[faces]).sum(axis=1) / np.linalg.norm(ref, axis=1) / np.linalg.norm(
+        n1[faces], axis=1)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def test_a_face_at_a_branching_joint_blends_toward_the_child_it_sits_next_to(quadruped):
+    """The pelvis has four children (spine, tail, both hind legs) and is shorter than its
+    bands are wide: every pelvis face lies in several of them. Turning three of the children
+    the same way, a face takes a share of each in proportion to its h (bands.sibling_shares),
+    so it turns by no more than half the largest turn (the tail's 90°, with h rounded to
+    1/16: 48°); composed whole, the three half-turns added up to 105° (median 78°; now 35°
+    and 25°)."""
+    c, owner, ours = quadruped
+    pose = {"spine": (X, 60.0), "tail": (X, 90.0), "hind_thigh.R": (X, 60.0)}
+    turn = _face_turn(c, ours, shapes.pose_transforms(c.skeleton, c.names, pose), "pelvis")
+    assert turn.max() <= 45.0 + 90.0 / 32
+    assert np.median(turn) < 35.0
