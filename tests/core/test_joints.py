@@ -378,18 +378,16 @@ def test_a_part_hidden_by_a_zero_bone_scale_collapses_as_the_rig_does():
     assert np.abs(x[base] - v[base]).max() < 0.02 * 3.0  # the solve pulls it in a little
 
 
-def _face_turn(c, ours, transforms, bone):
-    """Degrees between each of `bone`'s faces' target normal and the normal its bone gives."""
+def _face_turn(ours, owner, transforms, bone):
+    """Degrees between each of `bone`'s faces' target normal and the normal its bone gives
+    (owner: per input face)."""
+    rest = ours.rest[ours.triangles]
     target = ours.target_points(transforms)
-    n0 = np.cross(*(c.vertices[c.triangles[:, k]] - c.vertices[c.triangles[:, 0]]
-                    for k in (1, 2)))
-    n1 = np.cross(target[:, 1] - target[:, 0], target[:, 2] - target[:, 0])
-    faces = ours.triangle_face[np.flatnonzero(
-        np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)[ours.triangle_face]
-        == c.names.index(bone))]
-    ref = n0[faces] @ transforms[c.names.index(bone), :, :3].T
-    cos = (ref * n1[faces]).sum(axis=1) / np.linalg.norm(ref, axis=1) / np.linalg.norm(
-        n1[faces], axis=1)
+    n0, n1 = (np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]) for p in (rest, target))
+    mine = owner[ours.triangle_face] == bone
+    ref = n0[mine] @ transforms[bone, :, :3].T
+    cos = (ref * n1[mine]).sum(axis=1) / np.linalg.norm(ref, axis=1) / np.linalg.norm(
+        n1[mine], axis=1)
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
@@ -402,6 +400,7 @@ def test_a_face_at_a_branching_joint_blends_toward_the_child_it_sits_next_to(qua
     and 25°)."""
     c, owner, ours = quadruped
     pose = {"spine": (X, 60.0), "tail": (X, 90.0), "hind_thigh.R": (X, 60.0)}
-    turn = _face_turn(c, ours, shapes.pose_transforms(c.skeleton, c.names, pose), "pelvis")
+    transforms = shapes.pose_transforms(c.skeleton, c.names, pose)
+    turn = _face_turn(ours, owner, transforms, c.names.index("pelvis"))
     assert turn.max() <= 45.0 + 90.0 / 32
     assert np.median(turn) < 35.0
