@@ -6,11 +6,12 @@ Rows: a two-bone tube and RiggedSimple (bends, twists), a procedural quadruped (
 thick body, a short ankle bone between long ones, joints with three and four children, bends
 of 60–120° at several joints at once), a procedural finger (short phalanges curled up to 90° at
 every joint) and five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod,
-U tube), the animations of CesiumMan, Fox and RiggedFigure, and RobotExpressive's skinned
-hands. Simplex Deform is bound through `core.deformer.bind` on the
-arrays the extension reads (blender/inputs.py), with ownership from the rig's weights (DESIGN.md
-§1.4), so every variant (also ones the UI does not offer, like the legacy band) is measured the
-same way.
+U tube), the animations of CesiumMan, Fox and RiggedFigure, RobotExpressive's skinned
+hands, and the procedural character of the real-character tests (bench/characters.py: an arm's
+skin holding an elbow ball and nine finger segments, and a torso). Simplex Deform is bound
+through `core.deformer.bind` on the arrays the extension reads (blender/inputs.py), with
+ownership from the rig's weights (DESIGN.md §1.4), so every variant (also ones the UI does not
+offer, like the legacy band) is measured the same way.
 """
 
 import json
@@ -506,10 +507,29 @@ def run_animations(data_dir, out_dir, method_names, say, rigs=ANIMATED):
         arm.animation_data.action = bpy.data.actions[ROBOT_ACTION]
         rows += _animated_rows(f"RobotExpressive {hand}", obj, arm, ROBOT_ACTION, method_names,
                                say, None, curves)
+    rows += run_procedural_character(method_names, say)
     if out_dir and "CesiumMan" in curves:
         plot = os.path.join(out_dir, "quality_cesiumman_volume.png")
         volume_plot(curves["CesiumMan"], plot)
         say(f"picture: {plot} (volume ratio over the walk; legend in the README)")
+    return rows
+
+
+def run_procedural_character(method_names, say):
+    """The procedural character of the real-character tests (bench/characters.py): its two
+    skinned meshes, the arm's skin with its elbow ball and nine finger segments (rigid pieces),
+    and the torso, over its 20-frame animation."""
+    import bpy
+
+    from . import characters
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    parts = characters.build()
+    rows = []
+    for obj in parts["skinned"]:
+        say(f"procedural character {obj.name}:")
+        rows += _animated_rows(f"procedural character {obj.name}", obj, parts["armature"],
+                               None, method_names, say, None, {})
     return rows
 
 

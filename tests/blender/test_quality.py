@@ -73,3 +73,21 @@ def test_quadruped_defaults_fold_no_more_than_lbs_dqs_and_corrective_smooth(qual
     assert sum(rows["LBS", p]["folds"] for p in poses) > 0  # the poses are hard for LBS
     for pose in ("ankles 90°", "knees 90°, ankles -90°"):
         assert rows[quality.DEFAULTS, pose]["follow"] < rows[NO_STRETCH, pose]["follow"], pose
+
+
+def test_the_procedural_characters_rows_meet_the_targets(quality):
+    """The bench's two rows of the real-character tests' character (its arm's skin with an elbow
+    ball and nine finger segments in the mesh, and its torso): no more fold-overs and crossing
+    pairs than LBS, DQS and LBS + CS, less distortion than LBS; the pieces stay rigid, so the
+    skin's crossings with the elbow ball are counted as Blender's are."""
+    rows = quality.run_procedural_character(list(BLENDER) + [quality.DEFAULTS], lambda s: None)
+    by = {(r["case"], r["method"]): r for r in rows}
+    cases = sorted({r["case"] for r in rows})
+    assert cases == ["procedural character ArmSkin", "procedural character Torso"]
+    for case in cases:
+        ours = by[case, quality.DEFAULTS]
+        for other in BLENDER:
+            assert ours["folds"] <= by[case, other]["folds"], (case, other)
+            assert ours["intersections"] <= by[case, other]["intersections"], (case, other)
+        assert ours["distortion"] < by[case, "LBS"]["distortion"], case
+    assert by["procedural character ArmSkin", "LBS"]["intersections"] > 0  # the ball and skin
