@@ -5,7 +5,8 @@ same mesh, same pose (DESIGN.md §3). Needs the bpy module.
 Rows: a two-bone tube and RiggedSimple (bends, twists), a procedural quadruped (core/shapes.py:
 thick body, a short ankle bone between long ones, joints with three and four children, bends
 of 60–120° at several joints at once), a procedural finger (short phalanges curled up to 90° at
-every joint) and five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod,
+every joint), a hand (a palm with five three-bone fingers: one curled, the thumb, a fist, a
+spread) and five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod,
 U tube), the animations of CesiumMan, Fox and RiggedFigure, RobotExpressive's skinned
 hands, and the procedural character of the real-character tests (bench/characters.py: an arm's
 skin holding an elbow ball and nine finger segments, and a torso). Simplex Deform is bound
@@ -461,6 +462,7 @@ def run_poses(data_dir, out_dir, method_names, say):
 CREATURES = {  # case: (build, the picture's pose and view direction, or None: no picture)
     "quadruped": (shapes.quadruped, ("stride", (-1.0, -0.35, -0.1))),
     "finger": (shapes.finger, None),
+    "hand": (shapes.hand, ("fist 90° ×3", (1.0, -0.15, -0.25))),
     # From the held-out study (README, Quality): rigs the defaults were not chosen on.
     "snake": (shapes.snake, None),
     "thick limb": (shapes.thick_limb, None),

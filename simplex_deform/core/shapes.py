@@ -365,6 +365,55 @@ def u_tube(rings=71, sides=32):
     return Creature(v, t, skeleton, ["low", "mid", "top"], distance_weights(v, skeleton), poses)
 
 
+def hand(cell=0.02):
+    """A hand: a flat rounded-box palm (0.88 × 0.94 × 0.18) and five fingers of three bones,
+    the thumb set at an angle, one closed skin (a smooth union, surface nets); the palm bone
+    has five children. Poses: one finger curled 90° at every joint, the thumb alone, a fist
+    (every finger curled), and the fingers spread."""
+    half, corner, blend = np.array([0.44, 0.47, 0.09]), 0.05, 0.02
+    bones = [("palm", None, np.array([0.0, -0.45, 0.0]), np.array([0.0, 0.45, 0.0]), 0.12)]
+    fingers = {  # knuckle, direction, phalanx lengths, radius
+        "index": ((-0.33, 0.45, 0.0), (0.0, 1.0, 0.0), (0.40, 0.25, 0.20), 0.065),
+        "middle": ((-0.11, 0.47, 0.0), (0.0, 1.0, 0.0), (0.44, 0.28, 0.21), 0.067),
+        "ring": ((0.11, 0.45, 0.0), (0.0, 1.0, 0.0), (0.40, 0.26, 0.20), 0.064),
+        "pinky": ((0.33, 0.40, 0.0), (0.0, 1.0, 0.0), (0.32, 0.20, 0.17), 0.058),
+        "thumb": ((-0.40, -0.15, 0.0), (-0.75, 0.66, 0.0), (0.32, 0.25, 0.20), 0.075),
+    }
+    curls = {}
+    for name, (knuckle, direction, lengths, radius) in fingers.items():
+        d = np.array(direction) / np.linalg.norm(direction)
+        head, parent = np.array(knuckle), "palm"
+        axis = np.cross(d, _Z) / np.linalg.norm(np.cross(d, _Z))
+        for k, length in enumerate(lengths):
+            bone = f"{name}.{k + 1}"
+            bones.append((bone, parent, head, head + length * d,
+                          (radius * (1 - 0.08 * k), radius * (1 - 0.08 * (k + 1)))))
+            curls.setdefault(name, {})[bone] = (tuple(axis), -90.0)
+            head, parent = head + length * d, bone
+
+    def sdf(p):
+        q = np.abs(p) - (half - corner)
+        box = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0) \
+            - corner
+        d = np.stack([box] + [_capsule_sdf(p, h, t, np.array(r)) for _, _, h, t, r in bones[1:]],
+                     axis=1)
+        m = d.min(axis=1, keepdims=True)
+        return m[:, 0] - blend * np.log(np.exp(-(d - m) / blend).sum(axis=1))
+
+    ends = np.array([b[2] for b in bones] + [b[3] for b in bones])
+    vertices, triangles = surface_nets(sdf, np.minimum(ends.min(axis=0), -half) - 0.15,
+                                       np.maximum(ends.max(axis=0), half) + 0.15, cell)
+    names = [b[0] for b in bones]
+    skeleton = Skeleton(np.array([b[2] for b in bones]), np.array([b[3] for b in bones]),
+                        np.array([names.index(b[1]) if b[1] else -1 for b in bones]))
+    poses = {"index curled 90° ×3": curls["index"], "thumb curled 90° ×3": curls["thumb"],
+             "fist 90° ×3": {b: c for f in curls.values() for b, c in f.items()},
+             "spread 20–30°": {"index.1": (_Z, 25.0), "ring.1": (_Z, -20.0),
+                               "pinky.1": (_Z, -30.0), "thumb.1": (_Z, 25.0)}}
+    return Creature(vertices, triangles, skeleton, names, distance_weights(vertices, skeleton),
+                    poses)
+
+
 def pose_transforms(skeleton, names, pose):
     """(B, 3, 4) rest-to-pose transforms: each named bone turns by (axis, degrees), or a list
     of them (R = R_1 R_2 ...), about its rest head, in its parent's posed frame; children

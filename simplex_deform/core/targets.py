@@ -1058,6 +1058,13 @@ def _stretched_axes(drivers, chains, limb):
 # none; the test character's pieces land 1.39 / 1.64 / 2.38% of its size from Blender's result
 # (0.4: 2.01%), and the test allows 2%.
 SQUEEZE_FLOOR = 0.35
+# The least the faces two joints' bands share may shrink, both squeezes added (a short bone
+# between two bent joints: a finger's phalanges, an ankle). Measured with bench --quality and
+# its hand (README, Defaults and why): 0.35 / 0.7 / 0.75 / 0.8 / 0.9 / 1 (no stretch there)
+# win 42 / 43 / 43 / 44 / 44 / 44 of 46 rows; at 0.35 a thumb curled 90° at each joint
+# crossed itself in 79 face pairs (DQS 9), 31 at 0.7, 11 at 0.75, none from 0.8; limb ends
+# land further off their bones as it rises (mean 1.9 / 2.2 / 2.2 / 2.3 / 2.4 / 2.5%).
+OVERLAP_SQUEEZE_FLOOR = 0.8
 
 
 def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits=None):
@@ -1067,7 +1074,8 @@ def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits
     turning the inside of the bend inside out. (Capping only the bending term, −Δ n·l, lost
     volume: the tube at 135° kept 0.64.) Where two joints' bands share points (both ends of a
     short bone), their squeezes add up there: both shares shrink until the sum keeps
-    SQUEEZE_FLOOR (a curled finger folded 28 edges without this)."""
+    OVERLAP_SQUEEZE_FLOOR (a curled finger folded 28 edges without this, a curled thumb
+    crossed itself with the single floor)."""
     def worst(j, slope, lever):  # the most squeeze per unit share: 2μ max h' − Δ max h'|l|
         return 2.0 * mu[j] * slope - angle[j] * lever  # <= 0
 
@@ -1079,8 +1087,8 @@ def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits
     a, b = overlap_joints[:, 0], overlap_joints[:, 1]
     squeeze = share[a] * worst(a, overlap_limits[:, 0], overlap_limits[:, 1]) \
         + share[b] * worst(b, overlap_limits[:, 2], overlap_limits[:, 3])
-    scale = np.where(squeeze < -(1.0 - SQUEEZE_FLOOR),
-                     (1.0 - SQUEEZE_FLOOR) / np.maximum(-squeeze, 1e-12), 1.0)
+    scale = np.where(squeeze < -(1.0 - OVERLAP_SQUEEZE_FLOOR),
+                     (1.0 - OVERLAP_SQUEEZE_FLOOR) / np.maximum(-squeeze, 1e-12), 1.0)
     joint_scale = np.ones(len(share))
     np.minimum.at(joint_scale, a, scale)
     np.minimum.at(joint_scale, b, scale)

@@ -71,7 +71,8 @@ def test_the_quadruped_is_one_closed_skin(quadruped):
     assert lengths["hind_ankle.L"] < 0.5 * min(lengths["hind_shin.L"], lengths["hind_foot.L"])
 
 
-@pytest.mark.parametrize("build", ["finger", "snake", "thick_limb", "arm", "hexapod", "u_tube"])
+@pytest.mark.parametrize("build", ["finger", "hand", "snake", "thick_limb", "arm", "hexapod",
+                                   "u_tube"])
 def test_the_bench_creatures_are_closed_skins_with_sound_weights(build):
     """The quality bench's procedural rigs: one closed surface, each directed edge once (wound
     outward: positive volume), weights summing to 1 with every bone inside the skin's box."""
