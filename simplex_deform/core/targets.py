@@ -1060,11 +1060,11 @@ def _stretched_axes(drivers, chains, limb):
 SQUEEZE_FLOOR = 0.35
 # The least the faces two joints' bands share may shrink, both squeezes added (a short bone
 # between two bent joints: a finger's phalanges, an ankle). Measured with bench --quality and
-# its hand (README, Defaults and why): 0.35 / 0.7 / 0.75 / 0.8 / 0.9 / 1 (no stretch there)
-# win 42 / 43 / 43 / 44 / 44 / 44 of 46 rows; at 0.35 a thumb curled 90° at each joint
-# crossed itself in 79 face pairs (DQS 9), 31 at 0.7, 11 at 0.75, none from 0.8; limb ends
-# land further off their bones as it rises (mean 1.9 / 2.2 / 2.2 / 2.3 / 2.4 / 2.5%).
-OVERLAP_SQUEEZE_FLOOR = 0.8
+# its hand (README, Defaults and why): 0.35 / 0.5 / 0.6 / 0.7 / 0.8 / 1 (no stretch there) win
+# 42 / 43 / 44 / 44 / 44 / 44 of 46 rows; a thumb curled 90° at each joint crossed itself in
+# 53 face pairs at 0.35 (DQS 9), 21 at 0.5, none from 0.6; limb ends land further off their
+# bones as it rises (mean 2.0 / 2.1 / 2.2 / 2.3 / 2.4 / 2.6%). 0.7: a step past the least.
+OVERLAP_SQUEEZE_FLOOR = 0.7
 
 
 def _stretch_share(alpha, angle, mu, limits, overlap_joints=None, overlap_limits=None):

@@ -82,14 +82,9 @@ def test_the_procedural_characters_rows_meet_the_targets(quality):
     skin's crossings with the elbow ball are counted as Blender's are."""
     rows = quality.run_procedural_character(list(BLENDER) + [quality.DEFAULTS], lambda s: None)
     by = {(r["case"], r["method"]): r for r in rows}
-    cases = sorted({r["case"] for r in rows})
-    assert cases == ["procedural character ArmSkin", "procedural character Torso"]
-    for case in cases:
-        ours = by[case, quality.DEFAULTS]
-        for other in BLENDER:
-            assert ours["folds"] <= by[case, other]["folds"], (case, other)
-            assert ours["intersections"] <= by[case, other]["intersections"], (case, other)
-        assert ours["distortion"] < by[case, "LBS"]["distortion"], case
+    assert sorted({r["case"] for r in rows}) == ["procedural character ArmSkin",
+                                                 "procedural character Torso"]
+    assert _lost(quality, rows) == []
     assert by["procedural character ArmSkin", "LBS"]["intersections"] > 0  # the ball and skin
 
 
@@ -97,16 +92,17 @@ def test_the_hand_meets_the_targets(quality):
     """The bench's hand (a palm with five three-bone fingers, bands sharing the short
     phalanges): one finger curled, the thumb alone, a fist and a spread. With the single
     squeeze floor on both shares of a short bone, the thumb curled 90° at each joint crossed
-    itself in 79 face pairs (DQS 9, LBS + CS 5): targets.OVERLAP_SQUEEZE_FLOOR."""
+    itself in 53 face pairs (DQS 9, LBS + CS 5): targets.OVERLAP_SQUEEZE_FLOOR."""
     rows = quality.run_creature("hand", None, list(BLENDER) + [quality.DEFAULTS],
                                 lambda s: None)
     by = {(r["pose"], r["method"]): r for r in rows}
-    poses = sorted({r["pose"] for r in rows})
-    assert len(poses) == 4
-    for pose in poses:
-        ours = by[pose, quality.DEFAULTS]
-        for other in BLENDER:
-            assert ours["folds"] <= by[pose, other]["folds"], (pose, other)
-            assert ours["intersections"] <= by[pose, other]["intersections"], (pose, other)
-        assert ours["distortion"] < by[pose, "LBS"]["distortion"], pose
+    assert len({r["pose"] for r in rows}) == 4
+    assert _lost(quality, rows) == []
     assert by["fist 90° ×3", "LBS"]["folds"] > 0  # the fist is hard for LBS
+
+
+def _lost(quality, rows):
+    """The rows where the defaults miss a target, as the bench says (check_defaults): more
+    fold-overs or crossing pairs than LBS, DQS or LBS + CS, or no less distortion than LBS."""
+    return [line for line in quality.check_defaults(rows).splitlines()
+            if not line.endswith(": wins")]
