@@ -12,6 +12,7 @@ from ..core import skeleton as skel
 from ..core.binding import FramePose
 from ..core.errors import BindError, ShapeKeyError
 from . import armature_io, mesh_io
+from .properties import DEFAULT_PIN_GROUP
 
 WELD_TOLERANCE = 1e-6  # relative to the mesh's bounding-box diagonal
 OWNER = "simplex_bone"  # FACE INT: index into Object.simplex_deform.bones
@@ -183,6 +184,12 @@ def _pins(obj, weld_index, has_armature, record_rest):
     pins, drivers, targets, rests, taken = [], [], [], [], set()
     rest_driver = None
     for pin_set in pin_sets(obj):
+        if obj.vertex_groups.get(pin_set.group) is None:
+            if pin_set.group == DEFAULT_PIN_GROUP and _rest_attribute(pin_set.holder) == \
+                    "pin_object_rest":  # the main Pin Group, before Pin Vertices made it
+                continue
+            raise BindError(f"'{obj.name}' has no vertex group '{pin_set.group}' to pin: create "
+                            "it, or name another group")
         members = mesh_io.vertex_group_members(obj, pin_set.group)
         welded = [int(v) for v in np.unique(weld_index[members]) if int(v) not in taken]
         if not welded:

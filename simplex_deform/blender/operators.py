@@ -7,6 +7,7 @@ from bpy.props import EnumProperty, FloatProperty
 from ..core.errors import BindError, SimplexDeformError
 from . import actions, ownership
 from .progress import Progress
+from .properties import DEFAULT_PIN_GROUP
 
 
 def _mesh_object(context):
@@ -226,7 +227,7 @@ class SIMPLEX_OT_set_energy(_OnMesh, bpy.types.Operator):
 
 def _edit_pin_group(obj, pin):
     """Selected vertices join (pin) or leave (unpin) the pin group; returns how many."""
-    name = obj.simplex_deform.pin_group or "simplex_pins"
+    name = obj.simplex_deform.pin_group or DEFAULT_PIN_GROUP
     obj.simplex_deform.pin_group = name
     group = obj.vertex_groups.get(name) or obj.vertex_groups.new(name=name)
     bm = bmesh.from_edit_mesh(obj.data)

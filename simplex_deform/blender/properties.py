@@ -21,6 +21,9 @@ from ..core.targets import (
     DEFAULT_TWIST,
 )
 
+# The group Pin Vertices creates; until then it need not exist (any other name must).
+DEFAULT_PIN_GROUP = "simplex_pins"
+
 # A file path that may be relative to the .blend ("//"): an option Blender 4.2 does not have
 # (there every path may be), detected by the property flag that comes with it.
 _BLEND_RELATIVE = ({"PATH_SUPPORTS_BLEND_RELATIVE"}
@@ -176,7 +179,7 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     pin_group: StringProperty(
         update=_pins_changed,
-        name="Pin Group", default="simplex_pins",
+        name="Pin Group", default=DEFAULT_PIN_GROUP,
         description="Vertex group whose vertices are pinned",
     )
     pin_target: EnumProperty(

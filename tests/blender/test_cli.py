@@ -78,6 +78,8 @@ def test_bake_writes_a_point_cache_and_saves(tmp_path, extension):
     (("bind", DATA / "RiggedSimple.glb", "--out", "x.txt"), "--out must be a .blend file"),
     (("render", "missing.blend", "--out", "frames"), "no such file: missing.blend"),
     (("bake", DATA / "RiggedSimple.glb"), "bake needs a .blend file"),
+    (("bind", DATA / "RiggedSimple.glb", "--pins", "feet", "--out", "x.blend"),
+     "has no vertex group 'feet' to pin"),  # a typo pinned nothing, silently
 ])
 def test_bad_input_exits_non_zero_with_one_line(tmp_path, args, message, extension):
     code, _, err = run(*args, cwd=tmp_path)
