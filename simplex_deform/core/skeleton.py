@@ -227,8 +227,10 @@ def space_maps(mesh_world, armature_world):
     worlds = np.stack([np.asarray(mesh_world, dtype=np.float64),
                        np.asarray(armature_world, dtype=np.float64)])
     if not invertible(worlds).all():
-        check_invertible(worlds[0], "the mesh object")  # raises, naming the object
+        # Raises, naming the object; the armature first: a mesh parented to it is flattened
+        # with it, and scaling the armature back mends both.
         check_invertible(worlds[1], "the armature object")
+        check_invertible(worlds[0], "the mesh object")
     inverse = _inverse(worlds)
     return inverse[0] @ worlds[1], inverse[1] @ worlds[0]
 

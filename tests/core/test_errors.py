@@ -109,6 +109,9 @@ def test_a_transform_scaled_to_zero_says_what_to_do():
         with pytest.raises(SingularTransformError, match=f"the {who} object is scaled to zero.*"
                                                          "non-zero scale"):
             space_map(mesh_world, armature_world)
+    # A mesh parented to a flattened armature is flattened with it: the armature is named.
+    with pytest.raises(SingularTransformError, match="the armature object is scaled to zero"):
+        space_map(flat, flat)
     with pytest.raises(SingularTransformError, match="pin object.*bind again"):
         object_motion(np.eye(4), flat, np.eye(4))
     tiny = np.diag([1e-4, 1e-4, 1e-4, 1.0])  # small but not flat: fine
