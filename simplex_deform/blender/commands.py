@@ -182,12 +182,15 @@ def render_file(frames, out_dir, engine="WORKBENCH", say=print, warn=warn_to_std
     scene.frame_start, scene.frame_end, scene.frame_step = start, end, 1
     scene.render.filepath = os.path.join(os.path.abspath(out_dir), "frame_")
     scene.render.image_settings.file_format = "PNG"
-    say(f"rendering frames {start}..{end} with {scene.render.engine}")
+    r = scene.render
+    say(f"rendering frames {start}..{end} with {r.engine} at "
+        f"{r.resolution_x * r.resolution_percentage // 100}×"
+        f"{r.resolution_y * r.resolution_percentage // 100}")
     total = end - start + 1
 
-    def rendered(scene_, *_args):  # a progress line about every tenth of the shot
+    def rendered(scene_, *_args):  # the first frame (its time), then about every tenth
         done = scene_.frame_current - start + 1
-        if done == total or done % max(1, total // 10) == 0:
+        if done in (1, total) or done % max(1, total // 10) == 0:
             say(f"rendered frame {scene_.frame_current} ({done}/{total})")
 
     bpy.app.handlers.render_post.append(rendered)

@@ -140,7 +140,8 @@ def test_output_is_quiet_unless_verbose(tmp_path, extension):
     code, out, err = run("render", blend, "--frames", "2:2", "--out", tmp_path / "frames")
     assert code == 0, err
     lines = out.splitlines()
-    assert lines[0].startswith("rendering frames 2..2") and len(lines) == 3, out
+    assert lines[0] == "rendering frames 2..2 with BLENDER_WORKBENCH at 640×480", out
+    assert len(lines) == 3, out
     assert lines[1] == "rendered frame 2 (1/1)" and lines[2].startswith("wrote 1 frame to ")
     assert err == "", err
     code, out, err = run("bind", DATA / "RiggedSimple.glb", "--out", blend, "--verbose")
