@@ -319,14 +319,21 @@ class PieceRoles:
     free: list  # pieces with faces, neither pinned nor rigid: each needs an anchor or β
 
 
+def piece_owners(piece, triangle_piece, triangle_owner, pins):
+    """Per connected piece (piece: (n,) of each vertex): (lo, hi) its faces' owner range, pinned
+    (it holds a pin), and rigid: one owner and no pin, so it moves exactly with that bone
+    (DESIGN.md §1.5)."""
+    n_pieces = int(piece.max()) + 1
+    lo, hi = meshlib.owner_range(triangle_piece, triangle_owner, n_pieces)
+    pinned = np.zeros(n_pieces, bool)
+    pinned[piece[pins]] = True
+    return lo, hi, pinned, (lo == hi) & (lo >= 0) & ~pinned
+
+
 def _piece_roles(mesh, pins):
     """Which connected pieces are rigid (DESIGN.md §1.5) and which are free."""
     tri_piece = mesh.triangle_piece
-    n_pieces = int(mesh.piece.max()) + 1
-    lo, hi = meshlib.owner_range(tri_piece, mesh.owner, n_pieces)
-    pinned = np.zeros(n_pieces, bool)
-    pinned[mesh.piece[pins]] = True
-    rigid = (lo == hi) & (lo >= 0) & ~pinned
+    lo, _, pinned, rigid = piece_owners(mesh.piece, tri_piece, mesh.owner, pins)
     with_faces = np.unique(tri_piece)
     free = [p for p in with_faces if not pinned[p] and not rigid[p]]
     return PieceRoles(len(with_faces), rigid, lo, free)

@@ -109,15 +109,17 @@ class Embedding:
         return self.matrix @ np.concatenate([x, self.normals(x)])
 
 
-def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None):
+def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None, live=None):
     """The Embedding of `points` (n, 3) on the copy's surface: each point's closest point on a
     triangle of its own piece (point_piece, copy_piece (m,) per copy triangle). exact: (n,)
-    the copy vertex each point is (-1: none), taken as it is."""
+    the copy vertex each point is (-1: none), taken as it is; live: (m,) the copy triangles
+    that are not degenerate, if known."""
     n, n_copy = len(points), len(copy)
     exact = np.full(n, -1, np.int64) if exact is None else np.asarray(exact, np.int64)
     host = np.zeros(n, np.int64)
     bary = np.zeros((n, 3))
-    live = ~meshlib.degenerate_triangles(copy, copy_triangles)
+    if live is None:
+        live = ~meshlib.degenerate_triangles(copy, copy_triangles)
     for piece in np.unique(point_piece[exact < 0]):
         todo = np.nonzero((point_piece == piece) & (exact < 0))[0]
         faces = np.nonzero((copy_piece == piece) & live)[0]
@@ -225,7 +227,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
                                   pins=copy.exact[pins], pin_drivers=pin_drivers,
                                   progress=lambda f, text: say(0.2 + 0.7 * f, text), **options)
     say(0.9, "embedding")
-    embedding = embed(rest, mesh.piece, copy.vertices, copy.triangles, copy.piece, copy.exact)
+    embedding = embed(rest, mesh.piece, copy.vertices, copy.triangles, copy.piece, copy.exact,
+                      copy.live)
     copy_deformer.report.faces = int(tri_face.max()) + 1
     say(1.0, "bound")
     return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone())
@@ -239,16 +242,14 @@ class _Pieces:
     def __init__(self, n, tris, tri_owner, pins):
         _, self.piece = meshlib.connected_components(n, tris)
         self.tri_piece = self.piece[tris[:, 0]]
+        self.lo, hi, pinned, self.rigid = deformer.piece_owners(self.piece, self.tri_piece,
+                                                                tri_owner, pins)
         sizes = np.bincount(self.piece)
-        self.lo, self.hi = meshlib.owner_range(self.tri_piece, tri_owner, len(sizes))
-        self.pinned = np.zeros(len(sizes), bool)
-        self.pinned[self.piece[pins]] = True
-        self.large = (sizes >= SMALL_PIECE) & ((self.lo < self.hi) | self.pinned)
+        self.large = (sizes >= SMALL_PIECE) & ((self.lo < hi) | pinned)
 
     def rigid_bone(self):
         """(n,) the one bone of each vertex's piece when it moves exactly with it, else -1."""
-        rigid = (self.lo == self.hi) & (self.lo >= 0) & ~self.pinned
-        return np.where(rigid[self.piece], self.lo[self.piece], -1)
+        return np.where(self.rigid[self.piece], self.lo[self.piece], -1)
 
 
 @dataclass
@@ -258,6 +259,7 @@ class _Copy:
     owner: np.ndarray  # (m,) per copy triangle
     piece: np.ndarray  # (m,) the full mesh's piece of each copy triangle
     exact: np.ndarray  # (n,) the copy vertex each full-mesh vertex is, -1: none
+    live: np.ndarray  # (m,) the copy triangles that are not degenerate
 
 
 def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
@@ -282,14 +284,15 @@ def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
     found = dist <= 1e-7 * meshlib.bounding_diagonal(rest)  # kept where they were
     exact[kept[found]] = at[found]
     nearest, _ = closest_on(dec_v[dec_t].mean(axis=1), rest, tris, np.nonzero(large_tris)[0])
-    live = ~meshlib.degenerate_triangles(dec_v, dec_t)
-    if not np.isin(np.nonzero(mesh.large)[0], mesh.tri_piece[nearest[live]]).all():
+    vertices = np.concatenate([dec_v, rest[small_vertices]])
+    triangles = np.concatenate([dec_t, exact[tris[~large_tris]]])
+    live = ~meshlib.degenerate_triangles(vertices, triangles)
+    if not np.isin(np.nonzero(mesh.large)[0], mesh.tri_piece[nearest[live[:len(dec_t)]]]).all():
         return None  # a piece lost to the decimation: nothing to carry it
-    return _Copy(np.concatenate([dec_v, rest[small_vertices]]),
-                 np.concatenate([dec_t, exact[tris[~large_tris]]]),
+    return _Copy(vertices, triangles,
                  np.concatenate([tri_owner[nearest], tri_owner[~large_tris]]),
                  np.concatenate([mesh.tri_piece[nearest], mesh.tri_piece[~large_tris]]),
-                 exact)
+                 exact, live)
 
 
 def closest_on(points, vertices, triangles, among):
