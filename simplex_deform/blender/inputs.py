@@ -104,7 +104,9 @@ class PinSet:
 def pin_sets(obj):
     """The main pin group and the hooks, in order (a vertex in several belongs to the first)."""
     s = obj.simplex_deform
-    sets = [PinSet(s.pin_group, s.pin_target, s.pin_object, s)] if s.pin_group else []
+    # The default group is what Pin Vertices creates: until it does, nothing is pinned.
+    main = s.pin_group and (s.pin_group != DEFAULT_PIN_GROUP or s.pin_group in obj.vertex_groups)
+    sets = [PinSet(s.pin_group, s.pin_target, s.pin_object, s)] if main else []
     sets += [PinSet(h.group, "OBJECT", h.object, h) for h in s.hooks if h.group]
     return sets
 
@@ -185,9 +187,6 @@ def _pins(obj, weld_index, has_armature, record_rest):
     rest_driver = None
     for pin_set in pin_sets(obj):
         if obj.vertex_groups.get(pin_set.group) is None:
-            if pin_set.group == DEFAULT_PIN_GROUP and _rest_attribute(pin_set.holder) == \
-                    "pin_object_rest":  # the main Pin Group, before Pin Vertices made it
-                continue
             raise BindError(f"'{obj.name}' has no vertex group '{pin_set.group}' to pin: create "
                             "it, or name another group")
         members = mesh_io.vertex_group_members(obj, pin_set.group)
