@@ -12,46 +12,59 @@ import numpy as np
 KEEP_GROUP = "simplex_keep"
 
 
-def decimate(vertices, triangles, target_vertices, keep):
-    """(vertices, triangles) of a copy of the triangle mesh with about `target_vertices`
-    vertices, by edge collapse (the modifier's Collapse); the `keep` vertices are not
-    collapsed (a vertex group with weight 0 there, inverted, full factor)."""
-    mesh = bpy.data.meshes.new("simplex_decimate")
-    obj = None
+def decimate(parts, ratio):
+    """[(vertices, triangles)]: each part (vertices, triangles, keep) decimated by edge
+    collapse (the modifier's Collapse) to about `ratio` of its triangles, its `keep` vertices
+    not collapsed (a vertex group with weight 0 there, inverted, full factor). One object per
+    part in one scene, evaluated once: Blender runs the parts' modifiers in parallel."""
     scene = bpy.data.scenes.new("simplex_decimate")
+    objects = []
     try:
-        mesh.vertices.add(len(vertices))
-        mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
-        mesh.loops.add(triangles.size)
-        mesh.loops.foreach_set("vertex_index", np.asarray(triangles, np.int32).ravel())
-        mesh.polygons.add(len(triangles))
-        mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
-        mesh.update()
-        obj = bpy.data.objects.new("simplex_decimate", mesh)
-        scene.collection.objects.link(obj)
-        group = obj.vertex_groups.new(name=KEEP_GROUP)
-        group.add(np.nonzero(keep)[0].tolist(), 1.0, "REPLACE")
-        modifier = obj.modifiers.new("decimate", "DECIMATE")
-        modifier.decimate_type = "COLLAPSE"
-        modifier.ratio = min(1.0, target_vertices / max(len(vertices), 1))
-        modifier.use_collapse_triangulate = True
-        modifier.vertex_group = KEEP_GROUP
-        modifier.invert_vertex_group = True  # weight 1 (kept) reads as 0: not collapsed
-        modifier.vertex_group_factor = 10.0  # the most the modifier takes
+        for vertices, triangles, keep in parts:
+            objects.append(_part_object(scene, vertices, triangles, keep, ratio))
         with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
-            evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-            result = evaluated.to_mesh()
-            try:
-                co = np.empty(3 * len(result.vertices), np.float32)
-                result.vertices.foreach_get("co", co)
-                result.calc_loop_triangles()
-                tris = np.empty(3 * len(result.loop_triangles), np.int32)
-                result.loop_triangles.foreach_get("vertices", tris)
-            finally:
-                evaluated.to_mesh_clear()
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            return [_read(obj.evaluated_get(depsgraph)) for obj in objects]
     finally:
-        if obj is not None:
+        for obj in objects:
+            mesh = obj.data
             bpy.data.objects.remove(obj)
-        bpy.data.meshes.remove(mesh)
+            bpy.data.meshes.remove(mesh)
         bpy.data.scenes.remove(scene)
+
+
+def _part_object(scene, vertices, triangles, keep, ratio):
+    mesh = bpy.data.meshes.new("simplex_decimate")
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
+    mesh.loops.add(triangles.size)
+    mesh.loops.foreach_set("vertex_index", np.asarray(triangles, np.int32).ravel())
+    mesh.polygons.add(len(triangles))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
+    mesh.update()
+    obj = bpy.data.objects.new("simplex_decimate", mesh)
+    scene.collection.objects.link(obj)
+    group = obj.vertex_groups.new(name=KEEP_GROUP)
+    group.add(np.nonzero(keep)[0].tolist(), 1.0, "REPLACE")
+    modifier = obj.modifiers.new("decimate", "DECIMATE")
+    modifier.decimate_type = "COLLAPSE"
+    modifier.ratio = ratio
+    modifier.use_collapse_triangulate = True
+    modifier.vertex_group = KEEP_GROUP
+    modifier.invert_vertex_group = True  # weight 1 (kept) reads as 0: not collapsed
+    modifier.vertex_group_factor = 10.0  # the most the modifier takes
+    return obj
+
+
+def _read(evaluated):
+    """(vertices, triangles) of an evaluated object's mesh."""
+    result = evaluated.to_mesh()
+    try:
+        co = np.empty(3 * len(result.vertices), np.float32)
+        result.vertices.foreach_get("co", co)
+        result.calc_loop_triangles()
+        tris = np.empty(3 * len(result.loop_triangles), np.int32)
+        result.loop_triangles.foreach_get("vertices", tris)
+    finally:
+        evaluated.to_mesh_clear()
     return co.astype(np.float64).reshape(-1, 3), tris.astype(np.int64).reshape(-1, 3)

@@ -11,6 +11,7 @@ on which the joint bands depend (bands.py), are the full mesh's own. Small piece
 ball, an eye) are not decimated: their vertices are the copy's.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,6 +73,24 @@ def closest_barycentrics(p, a, b, c):
     return np.nan_to_num(out, nan=1.0 / 3.0)
 
 
+# A host triangle's corners' vertex normals must lean this much (cosine) toward its own
+# normal. A point held by the interpolated normal of a triangle folded across the surface
+# (a decimation's sliver, its corners' normals at cosines -0.22 / -0.03 / 0.94) took offset
+# coefficients 1000 times its offset: on the smoothed 150k mesh's 20k copy one vertex went
+# 2.6% of the size off the full solve (0.33% with this; README, Solve Vertices).
+SOUND_NORMAL = 0.25
+
+
+def _sound(vertices, triangles, vertex_normals):
+    """(m,) the triangles whose corners' vertex normals all lean toward their own normal by at
+    least SOUND_NORMAL: the ones the embedding's offsets can be held in."""
+    u = vertices[triangles]
+    face = np.cross(u[:, 1] - u[:, 0], u[:, 2] - u[:, 0])
+    face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-300)
+    lean = np.einsum("kic,kc->ki", vertex_normals[triangles], face)
+    return lean.min(axis=1) >= SOUND_NORMAL
+
+
 @dataclass
 class Embedding:
     """Full-mesh positions from the copy's: x = [L | diag(c) B] [x_copy; n_copy] (module
@@ -120,20 +139,24 @@ def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None, liv
     bary = np.zeros((n, 3))
     if live is None:
         live = ~meshlib.degenerate_triangles(copy, copy_triangles)
-    for piece in np.unique(point_piece[exact < 0]):
-        todo = np.nonzero((point_piece == piece) & (exact < 0))[0]
-        faces = np.nonzero((copy_piece == piece) & live)[0]
-        if not len(faces):
-            raise InvalidInputError(f"the decimated copy lost a piece of the mesh ({len(todo)} "
-                                    "vertices): solve it at full resolution")
-        host[todo], bary[todo] = closest_on(points[todo], copy, copy_triangles, faces)
-    tri = copy_triangles[host]
     incidence = sp.csr_matrix(
         (np.ones(copy_triangles.size), (copy_triangles.ravel(),
                                          np.repeat(np.arange(len(copy_triangles)), 3))),
         shape=(n_copy, len(copy_triangles)))
     embedding = Embedding(None, copy_triangles, incidence)
-    normal = np.einsum("ki,kic->kc", bary, embedding.normals(copy)[tri])
+    vertex_normals = embedding.normals(copy)
+    sound = live & _sound(copy, copy_triangles, vertex_normals)
+    for piece in np.unique(point_piece[exact < 0]):
+        todo = np.nonzero((point_piece == piece) & (exact < 0))[0]
+        faces = np.nonzero((copy_piece == piece) & sound)[0]
+        if not len(faces):
+            faces = np.nonzero((copy_piece == piece) & live)[0]
+        if not len(faces):
+            raise InvalidInputError(f"the decimated copy lost a piece of the mesh ({len(todo)} "
+                                    "vertices): solve it at full resolution")
+        host[todo], bary[todo] = closest_on(points[todo], copy, copy_triangles, faces)
+    tri = copy_triangles[host]
+    normal = np.einsum("ki,kic->kc", bary, vertex_normals[tri])
     e1, e2 = copy[tri[:, 1]] - copy[tri[:, 0]], copy[tri[:, 2]] - copy[tri[:, 0]]
     offset = points - np.einsum("ki,kic->kc", bary, copy[tri])
     # offset = s e1 + t e2 + h n, at rest; where the frame is flat (n lost), the normal only.
@@ -193,9 +216,9 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
                    pin_drivers=None, progress=None, **options):
     """deformer.bind, on a copy decimated to about `solve_vertices` vertices when the mesh has
     COPY_FACTOR times more and a large piece of it bends (module docstring); else
-    deformer.bind itself. decimate(vertices, triangles, target_vertices, keep) -> (vertices,
-    triangles) of a copy that keeps the `keep` vertices where they are (the Blender layer's
-    Decimate modifier)."""
+    deformer.bind itself. decimate(parts, ratio) -> [(vertices, triangles)]: each part
+    (vertices, triangles, keep) decimated to about `ratio` of its triangles, its `keep`
+    vertices left where they are (the Blender layer's Decimate modifier)."""
     rest = meshlib.as_vertices(vertices, "rest vertices")
     n = len(rest)
     pins = np.zeros(0, np.int64) if pins is None else np.asarray(pins, np.int64)
@@ -223,12 +246,17 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     if copy is None or not np.all(copy.exact[pins] >= 0):
         return bind_as_it_is()  # a piece or a pin did not survive the decimation
     say(0.2, "binding the decimated copy")
-    copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
-                                  pins=copy.exact[pins], pin_drivers=pin_drivers,
-                                  progress=lambda f, text: say(0.2 + 0.7 * f, text), **options)
-    say(0.9, "embedding")
-    embedding = embed(rest, mesh.piece, copy.vertices, copy.triangles, copy.piece, copy.exact,
-                      copy.live)
+    # The embedding needs only the copy: it is found on a second thread while the copy is
+    # bound (numpy and cKDTree run without the GIL): at 150k vertices the bind 3.0 -> 2.45 s.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        embedding = pool.submit(embed, rest, mesh.piece, copy.vertices, copy.triangles,
+                                copy.piece, copy.exact, copy.live)
+        copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
+                                      pins=copy.exact[pins], pin_drivers=pin_drivers,
+                                      progress=lambda f, text: say(0.2 + 0.7 * f, text),
+                                      **options)
+        say(0.9, "embedding")
+        embedding = embedding.result()
     copy_deformer.report.faces = int(tri_face.max()) + 1
     say(1.0, "bound")
     return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone())
@@ -263,36 +291,155 @@ class _Copy:
 
 
 def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
-    """The copy: the large pieces decimated to `target` vertices, keeping `keep`; the small
-    pieces as they are. Each decimated triangle takes the owner and piece of the full mesh's
-    triangle nearest its centroid (the kept boundaries make that its side of each boundary)."""
-    n = len(rest)
+    """The copy: the large pieces decimated to about `target` vertices, keeping `keep`; the
+    small pieces as they are. Each decimated triangle takes the owner and piece of the
+    triangle nearest its centroid of the mesh it was decimated from (the kept boundaries
+    make that its side of each boundary). A mesh more than PRESPLIT times the target is
+    decimated in parts first (_presplit)."""
+    large = np.nonzero(mesh.large[mesh.tri_piece])[0]
+    part_tris, part_owner, part_piece = tris[large], tri_owner[large], mesh.tri_piece[large]
     in_large = mesh.large[mesh.piece]
-    large_tris = mesh.large[mesh.tri_piece]
-    large_vertices, small_vertices = np.nonzero(in_large)[0], np.nonzero(~in_large)[0]
-    local = np.full(n, -1, np.int64)
-    local[large_vertices] = np.arange(len(large_vertices))
-    dec_v, dec_t = decimate(rest[large_vertices], local[tris[large_tris]], target,
-                            keep[large_vertices])
-    dec_v, dec_t = np.asarray(dec_v, np.float64), np.asarray(dec_t, np.int64)
+    n_large = int(in_large.sum())
+    vertices, source = rest, np.arange(len(rest))  # source: the full-mesh vertex, or -1
+    if n_large > PRESPLIT * target:
+        first = _presplit(rest, part_tris, part_piece, part_owner, keep & in_large,
+                          PRESPLIT * target, decimate)
+        if first is not None:
+            vertices, part_tris, part_piece, part_owner, source = first
+            n_large = len(vertices)
+    kept = np.zeros(len(vertices), bool)
+    kept[source >= 0] = keep[source[source >= 0]]
+    dec_v, dec_t, _, dec_source, _ = _decimate_regions(
+        vertices, part_tris, np.zeros(len(part_tris), np.int64), kept,
+        min(1.0, target / max(n_large, 1)), decimate)
     if not len(dec_t):
         return None
-    exact = np.full(n, -1, np.int64)
+    nearest, _ = closest_on(dec_v[dec_t].mean(axis=1), vertices, part_tris,
+                            np.arange(len(part_tris)))
+    dec_source = np.where(dec_source >= 0, source[np.maximum(dec_source, 0)], -1)
+    exact = np.full(len(rest), -1, np.int64)
+    exact[dec_source[dec_source >= 0]] = np.nonzero(dec_source >= 0)[0]
+    small_vertices = np.nonzero(~in_large)[0]
     exact[small_vertices] = len(dec_v) + np.arange(len(small_vertices))
-    kept = large_vertices[keep[large_vertices]]
-    dist, at = cKDTree(dec_v).query(rest[kept])
-    found = dist <= 1e-7 * meshlib.bounding_diagonal(rest)  # kept where they were
-    exact[kept[found]] = at[found]
-    nearest, _ = closest_on(dec_v[dec_t].mean(axis=1), rest, tris, np.nonzero(large_tris)[0])
-    vertices = np.concatenate([dec_v, rest[small_vertices]])
-    triangles = np.concatenate([dec_t, exact[tris[~large_tris]]])
-    live = ~meshlib.degenerate_triangles(vertices, triangles)
-    if not np.isin(np.nonzero(mesh.large)[0], mesh.tri_piece[nearest[live[:len(dec_t)]]]).all():
+    small_tris = ~mesh.large[mesh.tri_piece]
+    copy_vertices = np.concatenate([dec_v, rest[small_vertices]])
+    copy_triangles = np.concatenate([dec_t, exact[tris[small_tris]]])
+    piece = np.concatenate([part_piece[nearest], mesh.tri_piece[small_tris]])
+    live = ~meshlib.degenerate_triangles(copy_vertices, copy_triangles)
+    if not np.isin(np.nonzero(mesh.large)[0], piece[live]).all():
         return None  # a piece lost to the decimation: nothing to carry it
-    return _Copy(vertices, triangles,
-                 np.concatenate([tri_owner[nearest], tri_owner[~large_tris]]),
-                 np.concatenate([mesh.tri_piece[nearest], mesh.tri_piece[~large_tris]]),
-                 exact, live)
+    return _Copy(copy_vertices, copy_triangles,
+                 np.concatenate([part_owner[nearest], tri_owner[small_tris]]), piece, exact,
+                 live)
+
+
+# The first pass of a dense mesh's decimation (_presplit): for a mesh more than PRESPLIT
+# times the copy's target, to PRESPLIT times the target in about PARTS parts. Measured at
+# 150k vertices on a 20k copy (bench --blender's mesh, and smoothed: README, Solve
+# Vertices): Decimate 1.6 -> 0.75 s (the parts 0.35 s, the whole 0.40 s), the copy 0.19 ->
+# 0.22% and 0.37 -> 0.33% of the size off the full solve; PRESPLIT 2: 0.26 s for the whole
+# but 0.46% smoothed; 32 parts: no faster (their cuts keep more for the whole pass).
+PRESPLIT = 3.0
+PARTS = 16
+
+
+def _presplit(vertices, triangles, piece, owner, keep, target, decimate):
+    """The first pass: each (piece, owner) region, cut in slabs where it is large (_regions),
+    decimated as its own part, which Blender does in parallel, to about `target` vertices
+    besides the kept ones; the parts keep `keep` and their cuts, so they join again where
+    they were cut. Then the caller decimates the whole once more to the copy's size, so that
+    where its vertices go is chosen over the whole surface (the regions decimated apart
+    straight to the copy's size, each to the same share of its own, put the smoothed 150k
+    copy 0.61% off the full solve). (vertices, triangles, piece and owner per triangle,
+    source: the input vertex each vertex is, -1 for new ones), or None where a part lost a
+    vertex it had to keep (the parts would not join there)."""
+    region = _regions(vertices, triangles, piece, owner, PARTS)
+    lo, hi = meshlib.owner_range(triangles.ravel(), np.repeat(region, 3), len(vertices))
+    hold = keep | (lo < hi)  # where a region was cut in slabs: kept, so they join there
+    first = np.unique(region, return_index=True)[1]
+    used = np.count_nonzero(np.bincount(triangles.ravel(), minlength=len(vertices)))
+    ratio = (target + int(hold.sum())) / used
+    out_v, out_t, out_region, source, lost = _decimate_regions(
+        vertices, triangles, region, hold, ratio, decimate)
+    if lost or not len(out_t):
+        return None
+    return out_v, out_t, piece[first[out_region]], owner[first[out_region]], source
+
+
+def _regions(vertices, triangles, piece, owner, parts):
+    """(m,) a region per triangle, numbered from 0: the (piece, owner) pairs, each cut in
+    slabs of about 1/parts of the triangles along the longest side of its bounding box where
+    it has more."""
+    key = piece * (int(owner.max()) + 2) + owner + 1
+    region = np.unique(key, return_inverse=True)[1].ravel()
+    size = len(triangles) / parts
+    counts = np.bincount(region)
+    out = region * parts  # room for each region's slabs
+    for r in np.nonzero(counts > 1.5 * size)[0]:
+        at = np.nonzero(region == r)[0]
+        corners = vertices[triangles[at]]
+        axis = int(np.argmax(np.ptp(corners.reshape(-1, 3), axis=0)))
+        slabs = min(parts, int(round(len(at) / size)))
+        rank = np.empty(len(at), np.int64)
+        rank[np.argsort(corners[:, :, axis].mean(axis=1), kind="stable")] = np.arange(len(at))
+        out[at] += rank * slabs // len(at)
+    return np.unique(out, return_inverse=True)[1].ravel()
+
+
+def _decimate_regions(vertices, triangles, region, keep, ratio, decimate):
+    """Each region (region (m,) per triangle) decimated to about `ratio` of its triangles as
+    its own part, then joined again at their kept vertices, which the decimation leaves where
+    they were: (vertices, triangles, region per triangle, source, lost) of the result, source
+    the input vertex each output vertex is (kept ones), -1 for the decimation's own, lost the
+    number of kept vertices the decimation moved after all (none measured on any mesh)."""
+    # Each region's vertices numbered from 0, by one sort of (region, vertex) over the corners.
+    n = len(vertices)
+    order = np.argsort(region, kind="stable")
+    corner_key = np.repeat(region[order], 3) * n + triangles[order].ravel()
+    key, local = np.unique(corner_key, return_inverse=True)
+    key_region, key_vertex = key // n, key % n
+    starts = np.searchsorted(key_region, np.arange(int(region.max()) + 2))
+    tri_bounds = np.searchsorted(region[order], np.arange(int(region.max()) + 2))
+    parts, used_of = [], []
+    for r in range(len(starts) - 1):
+        used = key_vertex[starts[r]:starts[r + 1]]
+        part = local[3 * tri_bounds[r]:3 * tri_bounds[r + 1]].reshape(-1, 3) - starts[r]
+        parts.append((vertices[used], part, keep[used]))
+        used_of.append(used)
+    tolerance = 1e-7 * meshlib.bounding_diagonal(vertices)
+    copy_of = np.full(len(vertices), -1, np.int64)  # the output vertex of each kept input one
+    out_vertices, out_triangles, out_region, out_source = [], [], [], []
+    count = lost = 0
+    for r, (dec_v, dec_t) in enumerate(decimate(parts, min(1.0, ratio))):
+        dec_v, dec_t = np.asarray(dec_v, np.float64), np.asarray(dec_t, np.int64)
+        used = used_of[r]
+        kept = used[keep[used]]
+        index = np.full(len(dec_v), -1, np.int64)
+        if len(kept) and len(dec_v):
+            dist, at = cKDTree(dec_v).query(vertices[kept])
+            found = dist <= tolerance
+            lost += int((~found).sum())
+            kept, at = kept[found], at[found]
+            known = copy_of[kept] >= 0  # met before, in a neighbouring region
+            index[at[known]] = copy_of[kept[known]]
+            first = kept[~known]
+            copy_of[first] = count + np.arange(len(first))
+            index[at[~known]] = copy_of[first]
+            out_vertices.append(vertices[first])
+            out_source.append(first)
+            count += len(first)
+        new = np.nonzero(index < 0)[0]
+        index[new] = count + np.arange(len(new))
+        out_vertices.append(dec_v[new])
+        out_source.append(np.full(len(new), -1, np.int64))
+        count += len(new)
+        out_triangles.append(index[dec_t])
+        out_region.append(np.full(len(dec_t), r, np.int64))
+    if not count:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), \
+            np.zeros(0, np.int64), lost
+    return (np.concatenate(out_vertices), np.concatenate(out_triangles),
+            np.concatenate(out_region), np.concatenate(out_source), lost)
 
 
 def closest_on(points, vertices, triangles, among):

@@ -2,6 +2,7 @@
 owner boundary, and the full mesh follows the copy's surface. Against every vertex solved it
 stays within the issue's bound, 0.5% of the mesh's size, on every frame."""
 
+import importlib
 import subprocess
 import sys
 
@@ -67,6 +68,32 @@ def test_a_dense_mesh_solved_on_its_copy_stays_within_half_a_percent(empty_scene
     assert deviation.max() < 0.005, deviation
     print(f"dense CesiumMan: {len(obj.data.vertices)} vertices on a copy of {copy}, "
           f"worst frame {100 * deviation.max():.2f}% off")
+
+
+def test_a_copy_decimated_in_parts_is_one_surface_again(empty_scene, extension):
+    """A copy more than PRESPLIT times smaller is decimated in parts first, in parallel (the
+    (piece, owner) regions, the big ones cut in slabs), then as a whole: the parts join again
+    where they were cut, so the copy is as connected as the mesh, and every vertex where two
+    owners meet is a vertex of the copy, where it was (one 1 in its embedding's row)."""
+    proxy = importlib.import_module(extension.__name__ + ".simplex_deform.core.proxy")
+    meshlib = importlib.import_module(extension.__name__ + ".simplex_deform.core.mesh")
+    registry = importlib.import_module(extension.__name__ + ".simplex_deform.blender.registry")
+    obj, arm = _dense_cesium_man()
+    s = obj.simplex_deform
+    s.solve_vertices = 5000
+    assert len(obj.data.vertices) > proxy.PRESPLIT * s.solve_vertices
+    assert bind(obj, arm) == {"FINISHED"}
+    deformer = registry.get(obj).deformer
+    copy = deformer.copy
+    assert abs(len(copy.rest) - 5000) < 250
+    pieces = meshlib.connected_components(len(deformer.rest), deformer.triangles)[0]
+    assert meshlib.connected_components(len(copy.rest), copy.triangles)[0] == pieces
+    face_owner = np.empty(len(obj.data.polygons), np.int32)
+    obj.data.attributes["simplex_bone"].data.foreach_get("value", face_owner)
+    keep = proxy.kept_vertices(len(deformer.rest), deformer.triangles,
+                               face_owner[deformer.triangle_face])
+    rows = deformer.embedding.matrix[np.nonzero(keep)[0]]
+    assert keep.sum() > 500 and (rows.getnnz(axis=1) == 1).all() and np.all(rows.data == 1.0)
 
 
 def test_a_small_rigid_piece_beside_a_dense_skin_stays_exactly_on_its_bone(empty_scene):

@@ -85,3 +85,26 @@ def test_a_copy_that_would_keep_most_of_the_mesh_is_not_made(tubes):
     owner = np.arange(len(t)) % 2
     d = proxy.bind_decimated(v, t, owner, sk, refuse, 100)
     assert isinstance(d, SimplexDeformer)
+
+
+def test_a_point_is_not_held_by_a_triangle_folded_across_the_copy(monkeypatch):
+    """A pleat in the copy (the surface runs on, folds back over itself and on again, as a
+    decimation's slivers do): its folded triangles' corner normals lie across their faces,
+    and a point held by one takes offset coefficients far above its offset's. The embedding
+    hosts the points on the sound triangles instead: the coefficients stay those of a point
+    on the surface, and the rest mesh still comes back exactly."""
+    cv, ct = shapes.grid(nx=13, ny=6, width=1.2, height=0.5)
+    column = np.round(cv[:, 0] / 0.1).astype(int)
+    x = np.where(column <= 5, column * 0.1,
+                 np.where(column <= 7, 0.5 - (column - 5) * 0.08, 0.34 + (column - 7) * 0.1))
+    z = np.where(column <= 5, 0.0, np.where(column <= 7, (column - 5) * 0.02, 0.04))
+    cv = np.column_stack([x, cv[:, 1], z])
+    points = cv[ct].mean(axis=1) + [0.0, 0.0, 0.003]  # just above every copy triangle
+    piece, copy_piece = np.zeros(len(points), int), np.zeros(len(ct), int)
+    held = proxy.embed(points, piece, cv, ct, copy_piece)
+    assert (~proxy._sound(cv, ct, held.normals(cv))).sum() >= 10  # the pleat's triangles
+    assert np.abs(held.apply(cv) - points).max() < 1e-12
+    assert np.abs(held.matrix.data).max() < 1.5
+    monkeypatch.setattr(proxy, "SOUND_NORMAL", -2.0)  # every triangle may host
+    loose = proxy.embed(points, piece, cv, ct, copy_piece)
+    assert np.abs(loose.matrix.data).max() > 4.0
