@@ -10,18 +10,21 @@ import bpy
 import numpy as np
 
 KEEP_GROUP = "simplex_keep"
+LABEL = "simplex_label"  # FACE INT: carried through the collapse
 
 
 def decimate(parts, ratio):
-    """[(vertices, triangles)]: each part (vertices, triangles, keep) decimated by edge
-    collapse (the modifier's Collapse) to about `ratio` of its triangles, its `keep` vertices
-    not collapsed (a vertex group with weight 0 there, inverted, full factor). One object per
-    part in one scene, evaluated once: Blender runs the parts' modifiers in parallel."""
+    """[(vertices, triangles, label)]: each part (vertices, triangles, keep, label) decimated
+    by edge collapse (the modifier's Collapse) to about `ratio` of its triangles, its `keep`
+    vertices not collapsed (a vertex group with weight 0 there, inverted, full factor), each
+    triangle's label (an int per triangle) carried from the faces it was made from (a face
+    attribute: a face the collapse keeps keeps its data). One object per part in one scene,
+    evaluated once: Blender runs the parts' modifiers in parallel."""
     scene = bpy.data.scenes.new("simplex_decimate")
     objects = []
     try:
-        for vertices, triangles, keep in parts:
-            objects.append(_part_object(scene, vertices, triangles, keep, ratio))
+        for vertices, triangles, keep, label in parts:
+            objects.append(_part_object(scene, vertices, triangles, keep, label, ratio))
         with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
             depsgraph = bpy.context.evaluated_depsgraph_get()
             return [_read(obj.evaluated_get(depsgraph)) for obj in objects]
@@ -33,7 +36,7 @@ def decimate(parts, ratio):
         bpy.data.scenes.remove(scene)
 
 
-def _part_object(scene, vertices, triangles, keep, ratio):
+def _part_object(scene, vertices, triangles, keep, label, ratio):
     mesh = bpy.data.meshes.new("simplex_decimate")
     mesh.vertices.add(len(vertices))
     mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
@@ -42,6 +45,8 @@ def _part_object(scene, vertices, triangles, keep, ratio):
     mesh.polygons.add(len(triangles))
     mesh.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
     mesh.update()
+    attribute = mesh.attributes.new(LABEL, "INT", "FACE")
+    attribute.data.foreach_set("value", np.asarray(label, np.int32))
     obj = bpy.data.objects.new("simplex_decimate", mesh)
     scene.collection.objects.link(obj)
     group = obj.vertex_groups.new(name=KEEP_GROUP)
@@ -57,7 +62,7 @@ def _part_object(scene, vertices, triangles, keep, ratio):
 
 
 def _read(evaluated):
-    """(vertices, triangles) of an evaluated object's mesh."""
+    """(vertices, triangles, label per triangle) of an evaluated object's mesh."""
     result = evaluated.to_mesh()
     try:
         co = np.empty(3 * len(result.vertices), np.float32)
@@ -65,6 +70,11 @@ def _read(evaluated):
         result.calc_loop_triangles()
         tris = np.empty(3 * len(result.loop_triangles), np.int32)
         result.loop_triangles.foreach_get("vertices", tris)
+        polygon = np.empty(len(result.loop_triangles), np.int32)
+        result.loop_triangles.foreach_get("polygon_index", polygon)
+        label = np.empty(len(result.polygons), np.int32)
+        result.attributes[LABEL].data.foreach_get("value", label)
     finally:
         evaluated.to_mesh_clear()
-    return co.astype(np.float64).reshape(-1, 3), tris.astype(np.int64).reshape(-1, 3)
+    return (co.astype(np.float64).reshape(-1, 3), tris.astype(np.int64).reshape(-1, 3),
+            label[polygon].astype(np.int64))

@@ -34,12 +34,21 @@ COPY_FACTOR = 3.0
 CANDIDATES = 4  # copy triangles tried per vertex for its closest point (nearest centroids)
 
 
-def kept_vertices(n_vertices, triangles, triangle_owner, pins=()):
-    """(n,) bool: the vertices a decimation must keep: where faces of different owners meet
-    (no owner, -1, counts as one), and the pins."""
+MIXED = -2  # vertex_owners: a vertex whose faces have several owners
+
+
+def vertex_owners(n_vertices, triangles, triangle_owner):
+    """(n,) the one owner of each vertex's faces (no owner, -1, counts as one), MIXED where
+    faces of different owners meet there."""
     lo, hi = meshlib.owner_range(triangles.ravel(),
                                  np.repeat(np.asarray(triangle_owner, np.int64), 3), n_vertices)
-    keep = lo < hi
+    return np.where(lo < hi, MIXED, lo)
+
+
+def kept_vertices(n_vertices, triangles, triangle_owner, pins=()):
+    """(n,) bool: the vertices a decimation must keep: where faces of different owners meet,
+    and the pins."""
+    keep = vertex_owners(n_vertices, triangles, triangle_owner) == MIXED
     keep[np.asarray(pins, np.int64)] = True
     return keep
 
@@ -128,11 +137,13 @@ class Embedding:
         return self.matrix @ np.concatenate([x, self.normals(x)])
 
 
-def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None, live=None):
+def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None, live=None,
+          point_owner=None, copy_owner=None):
     """The Embedding of `points` (n, 3) on the copy's surface: each point's closest point on a
-    triangle of its own piece (point_piece, copy_piece (m,) per copy triangle). exact: (n,)
-    the copy vertex each point is (-1: none), taken as it is; live: (m,) the copy triangles
-    that are not degenerate, if known."""
+    triangle of its own piece (point_piece, copy_piece (m,) per copy triangle) and, given
+    point_owner (n,) and copy_owner (m,), of its own owner where it has one (not MIXED) and
+    the copy has such triangles. exact: (n,) the copy vertex each point is (-1: none), taken as
+    it is; live: (m,) the copy triangles that are not degenerate, if known."""
     n, n_copy = len(points), len(copy)
     exact = np.full(n, -1, np.int64) if exact is None else np.asarray(exact, np.int64)
     host = np.zeros(n, np.int64)
@@ -146,15 +157,27 @@ def embed(points, point_piece, copy, copy_triangles, copy_piece, exact=None, liv
     embedding = Embedding(None, copy_triangles, incidence)
     vertex_normals = embedding.normals(copy)
     sound = live & _sound(copy, copy_triangles, vertex_normals)
-    for piece in np.unique(point_piece[exact < 0]):
-        todo = np.nonzero((point_piece == piece) & (exact < 0))[0]
-        faces = np.nonzero((copy_piece == piece) & sound)[0]
-        if not len(faces):
-            faces = np.nonzero((copy_piece == piece) & live)[0]
-        if not len(faces):
-            raise InvalidInputError(f"the decimated copy lost a piece of the mesh ({len(todo)} "
+    if point_owner is None:
+        point_owner, copy_owner = np.full(n, MIXED), np.full(len(copy_triangles), MIXED)
+    todo = exact < 0
+    for piece, owner in np.unique(np.stack([point_piece[todo], point_owner[todo]], axis=1),
+                                  axis=0):
+        these = np.nonzero(todo & (point_piece == piece) & (point_owner == owner))[0]
+        in_piece = copy_piece == piece
+        # The point's own owner's triangles first: hosted on a neighbouring owner's surface
+        # (an arm's underside near the body), a point moves with that owner (RiggedFigure
+        # smoothed to 131k vertices: 5.2 -> 2.3% of its size off the full solve).
+        tiers = [in_piece & sound, in_piece & live]
+        if owner != MIXED:
+            tiers.insert(0, in_piece & (copy_owner == owner) & sound)
+        for among in tiers:
+            faces = np.nonzero(among)[0]
+            if len(faces):
+                break
+        else:
+            raise InvalidInputError(f"the decimated copy lost a piece of the mesh ({len(these)} "
                                     "vertices): solve it at full resolution")
-        host[todo], bary[todo] = closest_on(points[todo], copy, copy_triangles, faces)
+        host[these], bary[these] = closest_on(points[these], copy, copy_triangles, faces)
     tri = copy_triangles[host]
     normal = np.einsum("ki,kic->kc", bary, vertex_normals[tri])
     e1, e2 = copy[tri[:, 1]] - copy[tri[:, 0]], copy[tri[:, 2]] - copy[tri[:, 0]]
@@ -186,8 +209,10 @@ class ProxyDeformer:
     """A SimplexDeformer bound on a decimated copy, read through an Embedding: the same calls
     (deform, report, skeleton, drivers), positions of the full mesh."""
 
-    def __init__(self, copy_deformer, embedding, rest, triangles, triangle_face, rigid_bone):
+    def __init__(self, copy_deformer, embedding, rest, triangles, triangle_face, rigid_bone,
+                 copy_owner):
         self.copy = copy_deformer
+        self.copy_owner = copy_owner  # (m,) the owner of each copy triangle
         self.embedding = embedding
         self.rest, self.triangles, self.triangle_face = rest, triangles, triangle_face
         self.rigid_bone = rigid_bone
@@ -216,9 +241,10 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
                    pin_drivers=None, progress=None, **options):
     """deformer.bind, on a copy decimated to about `solve_vertices` vertices when the mesh has
     COPY_FACTOR times more and a large piece of it bends (module docstring); else
-    deformer.bind itself. decimate(parts, ratio) -> [(vertices, triangles)]: each part
-    (vertices, triangles, keep) decimated to about `ratio` of its triangles, its `keep`
-    vertices left where they are (the Blender layer's Decimate modifier)."""
+    deformer.bind itself. decimate(parts, ratio) -> [(vertices, triangles, label)]: each
+    part (vertices, triangles, keep, label) decimated to about `ratio` of its triangles, its
+    `keep` vertices left where they are and each triangle's label (m,) that of the triangles
+    it was made from (the Blender layer's Decimate modifier)."""
     rest = meshlib.as_vertices(vertices, "rest vertices")
     n = len(rest)
     pins = np.zeros(0, np.int64) if pins is None else np.asarray(pins, np.int64)
@@ -250,7 +276,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     # bound (numpy and cKDTree run without the GIL): at 150k vertices the bind 3.0 -> 2.45 s.
     with ThreadPoolExecutor(max_workers=1) as pool:
         embedding = pool.submit(embed, rest, mesh.piece, copy.vertices, copy.triangles,
-                                copy.piece, copy.exact, copy.live)
+                                copy.piece, copy.exact, copy.live,
+                                vertex_owners(n, tris, tri_owner), copy.owner)
         copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
                                       pins=copy.exact[pins], pin_drivers=pin_drivers,
                                       progress=lambda f, text: say(0.2 + 0.7 * f, text),
@@ -259,7 +286,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
         embedding = embedding.result()
     copy_deformer.report.faces = int(tri_face.max()) + 1
     say(1.0, "bound")
-    return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone())
+    return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone(),
+                         copy.owner)
 
 
 class _Pieces:
@@ -292,30 +320,32 @@ class _Copy:
 
 def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
     """The copy: the large pieces decimated to about `target` vertices, keeping `keep`; the
-    small pieces as they are. Each decimated triangle takes the owner and piece of the
-    triangle nearest its centroid of the mesh it was decimated from (the kept boundaries
-    make that its side of each boundary). A mesh more than PRESPLIT times the target is
-    decimated in parts first (_presplit)."""
+    small pieces as they are. Each decimated triangle keeps the owner and piece of the
+    triangles it was made from (a face attribute through Blender's decimation: the kept
+    boundaries leave every face on one side of each). A mesh more than PRESPLIT times the
+    target is decimated in parts first (_presplit)."""
     large = np.nonzero(mesh.large[mesh.tri_piece])[0]
-    part_tris, part_owner, part_piece = tris[large], tri_owner[large], mesh.tri_piece[large]
+    part_tris = tris[large]
+    # Each triangle's (piece, owner) pair, numbered: the label the decimation carries.
+    key = mesh.tri_piece[large] * (int(tri_owner.max()) + 2) + tri_owner[large] + 1
+    first, label = np.unique(key, return_index=True, return_inverse=True)[1:]
+    label_piece, label_owner = mesh.tri_piece[large][first], tri_owner[large][first]
     in_large = mesh.large[mesh.piece]
     n_large = int(in_large.sum())
     vertices, source = rest, np.arange(len(rest))  # source: the full-mesh vertex, or -1
     if n_large > PRESPLIT * target:
-        first = _presplit(rest, part_tris, part_piece, part_owner, keep & in_large,
-                          PRESPLIT * target, decimate)
-        if first is not None:
-            vertices, part_tris, part_piece, part_owner, source = first
+        split = _presplit(rest, part_tris, label.ravel(), keep & in_large, PRESPLIT * target,
+                          decimate)
+        if split is not None:
+            vertices, part_tris, label, source = split
             n_large = len(vertices)
     kept = np.zeros(len(vertices), bool)
     kept[source >= 0] = keep[source[source >= 0]]
-    dec_v, dec_t, _, dec_source, _ = _decimate_regions(
-        vertices, part_tris, np.zeros(len(part_tris), np.int64), kept,
+    dec_v, dec_t, dec_label, dec_source, _ = _decimate_regions(
+        vertices, part_tris, np.zeros(len(part_tris), np.int64), label.ravel(), kept,
         min(1.0, target / max(n_large, 1)), decimate)
     if not len(dec_t):
         return None
-    nearest, _ = closest_on(dec_v[dec_t].mean(axis=1), vertices, part_tris,
-                            np.arange(len(part_tris)))
     dec_source = np.where(dec_source >= 0, source[np.maximum(dec_source, 0)], -1)
     exact = np.full(len(rest), -1, np.int64)
     exact[dec_source[dec_source >= 0]] = np.nonzero(dec_source >= 0)[0]
@@ -324,12 +354,12 @@ def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
     small_tris = ~mesh.large[mesh.tri_piece]
     copy_vertices = np.concatenate([dec_v, rest[small_vertices]])
     copy_triangles = np.concatenate([dec_t, exact[tris[small_tris]]])
-    piece = np.concatenate([part_piece[nearest], mesh.tri_piece[small_tris]])
+    piece = np.concatenate([label_piece[dec_label], mesh.tri_piece[small_tris]])
     live = ~meshlib.degenerate_triangles(copy_vertices, copy_triangles)
     if not np.isin(np.nonzero(mesh.large)[0], piece[live]).all():
         return None  # a piece lost to the decimation: nothing to carry it
     return _Copy(copy_vertices, copy_triangles,
-                 np.concatenate([part_owner[nearest], tri_owner[small_tris]]), piece, exact,
+                 np.concatenate([label_owner[dec_label], tri_owner[small_tris]]), piece, exact,
                  live)
 
 
@@ -343,40 +373,37 @@ PRESPLIT = 3.0
 PARTS = 16
 
 
-def _presplit(vertices, triangles, piece, owner, keep, target, decimate):
-    """The first pass: each (piece, owner) region, cut in slabs where it is large (_regions),
-    decimated as its own part, which Blender does in parallel, to about `target` vertices
-    besides the kept ones; the parts keep `keep` and their cuts, so they join again where
-    they were cut. Then the caller decimates the whole once more to the copy's size, so that
-    where its vertices go is chosen over the whole surface (the regions decimated apart
-    straight to the copy's size, each to the same share of its own, put the smoothed 150k
-    copy 0.61% off the full solve). (vertices, triangles, piece and owner per triangle,
+def _presplit(vertices, triangles, label, keep, target, decimate):
+    """The first pass: each label's triangles (a (piece, owner) pair), cut in slabs where they
+    are many (_regions), decimated as their own part, which Blender does in parallel, to
+    about `target` vertices besides the kept ones; the parts keep `keep` and their cuts, so
+    they join again where they were cut. Then the caller decimates the whole once more to the
+    copy's size, so that where its vertices go is chosen over the whole surface (the regions
+    decimated apart straight to the copy's size, each to the same share of its own, put the
+    smoothed 150k copy 0.61% off the full solve). (vertices, triangles, label per triangle,
     source: the input vertex each vertex is, -1 for new ones), or None where a part lost a
     vertex it had to keep (the parts would not join there)."""
-    region = _regions(vertices, triangles, piece, owner, PARTS)
+    region = _regions(vertices, triangles, label, PARTS)
     lo, hi = meshlib.owner_range(triangles.ravel(), np.repeat(region, 3), len(vertices))
     hold = keep | (lo < hi)  # where a region was cut in slabs: kept, so they join there
-    first = np.unique(region, return_index=True)[1]
     used = np.count_nonzero(np.bincount(triangles.ravel(), minlength=len(vertices)))
     ratio = (target + int(hold.sum())) / used
-    out_v, out_t, out_region, source, lost = _decimate_regions(
-        vertices, triangles, region, hold, ratio, decimate)
+    out_v, out_t, out_label, source, lost = _decimate_regions(
+        vertices, triangles, region, label, hold, ratio, decimate)
     if lost or not len(out_t):
         return None
-    return out_v, out_t, piece[first[out_region]], owner[first[out_region]], source
+    return out_v, out_t, out_label, source
 
 
-def _regions(vertices, triangles, piece, owner, parts):
-    """(m,) a region per triangle, numbered from 0: the (piece, owner) pairs, each cut in
-    slabs of about 1/parts of the triangles along the longest side of its bounding box where
-    it has more."""
-    key = piece * (int(owner.max()) + 2) + owner + 1
-    region = np.unique(key, return_inverse=True)[1].ravel()
+def _regions(vertices, triangles, label, parts):
+    """(m,) a region per triangle, numbered from 0: the labels' triangles, each cut in slabs
+    of about 1/parts of the triangles along the longest side of its bounding box where it has
+    more."""
     size = len(triangles) / parts
-    counts = np.bincount(region)
-    out = region * parts  # room for each region's slabs
+    counts = np.bincount(label)
+    out = label * parts  # room for each label's slabs
     for r in np.nonzero(counts > 1.5 * size)[0]:
-        at = np.nonzero(region == r)[0]
+        at = np.nonzero(label == r)[0]
         corners = vertices[triangles[at]]
         axis = int(np.argmax(np.ptp(corners.reshape(-1, 3), axis=0)))
         slabs = min(parts, int(round(len(at) / size)))
@@ -386,12 +413,13 @@ def _regions(vertices, triangles, piece, owner, parts):
     return np.unique(out, return_inverse=True)[1].ravel()
 
 
-def _decimate_regions(vertices, triangles, region, keep, ratio, decimate):
+def _decimate_regions(vertices, triangles, region, label, keep, ratio, decimate):
     """Each region (region (m,) per triangle) decimated to about `ratio` of its triangles as
     its own part, then joined again at their kept vertices, which the decimation leaves where
-    they were: (vertices, triangles, region per triangle, source, lost) of the result, source
-    the input vertex each output vertex is (kept ones), -1 for the decimation's own, lost the
-    number of kept vertices the decimation moved after all (none measured on any mesh)."""
+    they were: (vertices, triangles, label per triangle, source, lost) of the result, label
+    (m,) carried from the triangles each was made from, source the input vertex each output
+    vertex is (kept ones), -1 for the decimation's own, lost the number of kept vertices the
+    decimation moved after all (none measured on any mesh)."""
     # Each region's vertices numbered from 0, by one sort of (region, vertex) over the corners.
     n = len(vertices)
     order = np.argsort(region, kind="stable")
@@ -404,13 +432,14 @@ def _decimate_regions(vertices, triangles, region, keep, ratio, decimate):
     for r in range(len(starts) - 1):
         used = key_vertex[starts[r]:starts[r + 1]]
         part = local[3 * tri_bounds[r]:3 * tri_bounds[r + 1]].reshape(-1, 3) - starts[r]
-        parts.append((vertices[used], part, keep[used]))
+        parts.append((vertices[used], part, keep[used],
+                      label[order[tri_bounds[r]:tri_bounds[r + 1]]]))
         used_of.append(used)
     tolerance = 1e-7 * meshlib.bounding_diagonal(vertices)
     copy_of = np.full(len(vertices), -1, np.int64)  # the output vertex of each kept input one
-    out_vertices, out_triangles, out_region, out_source = [], [], [], []
+    out_vertices, out_triangles, out_label, out_source = [], [], [], []
     count = lost = 0
-    for r, (dec_v, dec_t) in enumerate(decimate(parts, min(1.0, ratio))):
+    for r, (dec_v, dec_t, dec_label) in enumerate(decimate(parts, min(1.0, ratio))):
         dec_v, dec_t = np.asarray(dec_v, np.float64), np.asarray(dec_t, np.int64)
         used = used_of[r]
         kept = used[keep[used]]
@@ -434,12 +463,12 @@ def _decimate_regions(vertices, triangles, region, keep, ratio, decimate):
         out_source.append(np.full(len(new), -1, np.int64))
         count += len(new)
         out_triangles.append(index[dec_t])
-        out_region.append(np.full(len(dec_t), r, np.int64))
+        out_label.append(np.asarray(dec_label, np.int64))
     if not count:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), \
             np.zeros(0, np.int64), lost
     return (np.concatenate(out_vertices), np.concatenate(out_triangles),
-            np.concatenate(out_region), np.concatenate(out_source), lost)
+            np.concatenate(out_label), np.concatenate(out_source), lost)
 
 
 def closest_on(points, vertices, triangles, among):

@@ -74,7 +74,10 @@ def test_a_copy_decimated_in_parts_is_one_surface_again(empty_scene, extension):
     """A copy more than PRESPLIT times smaller is decimated in parts first, in parallel (the
     (piece, owner) regions, the big ones cut in slabs), then as a whole: the parts join again
     where they were cut, so the copy is as connected as the mesh, and every vertex where two
-    owners meet is a vertex of the copy, where it was (one 1 in its embedding's row)."""
+    owners meet is a vertex of the copy, where it was (one 1 in its embedding's row). Each
+    copy triangle keeps its owner through the decimation, so the copy's owners meet at those
+    vertices and nowhere else (owners found by nearest triangle met at 116 -> 142 vertices
+    at RiggedFigure's neck)."""
     proxy = importlib.import_module(extension.__name__ + ".simplex_deform.core.proxy")
     meshlib = importlib.import_module(extension.__name__ + ".simplex_deform.core.mesh")
     registry = importlib.import_module(extension.__name__ + ".simplex_deform.blender.registry")
@@ -94,6 +97,8 @@ def test_a_copy_decimated_in_parts_is_one_surface_again(empty_scene, extension):
                                face_owner[deformer.triangle_face])
     rows = deformer.embedding.matrix[np.nonzero(keep)[0]]
     assert keep.sum() > 500 and (rows.getnnz(axis=1) == 1).all() and np.all(rows.data == 1.0)
+    copy_keep = proxy.kept_vertices(len(copy.rest), copy.triangles, deformer.copy_owner)
+    assert set(np.nonzero(copy_keep)[0]) == set(rows.indices)
 
 
 def test_a_small_rigid_piece_beside_a_dense_skin_stays_exactly_on_its_bone(empty_scene):

@@ -108,3 +108,28 @@ def test_a_point_is_not_held_by_a_triangle_folded_across_the_copy(monkeypatch):
     monkeypatch.setattr(proxy, "SOUND_NORMAL", -2.0)  # every triangle may host
     loose = proxy.embed(points, piece, cv, ct, copy_piece)
     assert np.abs(loose.matrix.data).max() > 4.0
+
+
+def test_a_point_is_held_by_its_own_owners_surface_where_another_is_nearer():
+    """Two owners' sheets of one piece, 0.01 apart (an arm's underside over the body): the
+    fine points of the lower one bulge up to 0.008 off its flat copy, nearer the upper sheet's
+    copy. Held by their own owner's surface, they stay put when the upper sheet moves; by the
+    nearest surface of the piece, they would go with it."""
+    grid, grid_t = shapes.grid(nx=6, ny=6, width=1.0, height=1.0)
+    upper = grid + [0.0, 0.0, 0.01]
+    cv = np.concatenate([grid, upper])
+    ct = np.concatenate([grid_t, grid_t + len(grid)])
+    copy_owner = np.repeat([0, 1], len(grid_t))
+    fine, _ = shapes.grid(nx=21, ny=21, width=1.0, height=1.0)
+    r2 = ((fine[:, 0] - 0.5) ** 2 + fine[:, 1] ** 2) / 0.25
+    fine[:, 2] = 0.008 * np.clip(1.0 - r2, 0.0, 1.0)  # a bump under the upper sheet
+    point_owner = np.zeros(len(fine), int)
+    pieces = np.zeros(len(fine), int), np.zeros(len(ct), int)
+    moved = cv.copy()
+    moved[len(grid):] += [0.0, 0.0, 0.3]  # the upper sheet lifts away
+    own = proxy.embed(fine, pieces[0], cv, ct, pieces[1], point_owner=point_owner,
+                      copy_owner=copy_owner)
+    assert np.abs(own.apply(cv) - fine).max() < 1e-12
+    assert np.abs(own.apply(moved) - fine).max() < 1e-12
+    nearest = proxy.embed(fine, pieces[0], cv, ct, pieces[1])
+    assert np.abs(nearest.apply(moved) - fine).max() > 0.1  # the bump's top went along
