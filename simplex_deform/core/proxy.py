@@ -379,8 +379,9 @@ def _presplit(vertices, triangles, label, keep, target, decimate):
     about `target` vertices besides the kept ones; the parts keep `keep` and their cuts, so
     they join again where they were cut. Then the caller decimates the whole once more to the
     copy's size, so that where its vertices go is chosen over the whole surface (the regions
-    decimated apart straight to the copy's size, each to the same share of its own, put the
-    smoothed 150k copy 0.61% off the full solve). (vertices, triangles, label per triangle,
+    decimated apart to the copy's size, each to the same share of its own, put the smoothed
+    150k copy 0.43% off the full solve, against 0.33%; 0.61% before the sound hosts and the
+    owners carried through). (vertices, triangles, label per triangle,
     source: the input vertex each vertex is, -1 for new ones), or None where a part lost a
     vertex it had to keep (the parts would not join there)."""
     region = _regions(vertices, triangles, label, PARTS)
