@@ -15,16 +15,19 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 
 
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
-# checks they agree): the command line refuses a value outside instead of clamping it.
+# checks they agree): the command line refuses a value outside instead of clamping it. An
+# IntProperty holds 32 bits (2**31 overflowed it with a traceback: the new-user check).
 RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0),
-          "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0), "solve_vertices": (0, None)}
+          "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0),
+          "solve_vertices": (0, 2**31 - 1)}
 
 
 def in_range(name, integer=False):
     """An argparse type: a finite float (or a whole number) within RANGES[name], else a usage
     error naming it."""
     low, high = RANGES[name]
-    allowed = f"{low:g} to {high:g}" if high is not None else f"{low:g} or more"
+    show = str if integer else "{:g}".format
+    allowed = f"{show(low)} to {show(high)}" if high is not None else f"{show(low)} or more"
 
     def parse(text):
         try:

@@ -13,6 +13,8 @@ from simplex_deform import cli
     ("--beta", "-3", "0 or more"),
     ("--beta", "nan", "0 or more"),
     ("--beta", "inf", "0 or more"),
+    ("--solve-vertices", "-5", "0 to 2147483647"),
+    ("--solve-vertices", "2147483648", "0 to 2147483647"),  # past Blender's 32-bit property
 ])
 def test_out_of_range_values_are_refused_with_the_range(capsys, option, value, allowed):
     with pytest.raises(SystemExit) as done:

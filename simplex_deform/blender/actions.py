@@ -25,7 +25,8 @@ def check_bindable(obj):
     if obj is None or obj.type != "MESH":
         raise BindError("select a mesh object to bind")
     if obj.mode == "EDIT":
-        raise BindError(f"'{obj.name}' is in Edit Mode: leave Edit Mode to bind")
+        raise BindError(f"'{obj.name}' is in Edit Mode: leave Edit Mode to bind (a file "
+                        "saved in Edit Mode opens in it: switch to Object Mode and save it)")
     if len(obj.data.polygons) == 0:
         raise BindError(f"'{obj.name}' has no faces to deform")
     arm = obj.simplex_deform.armature
