@@ -474,11 +474,15 @@ def _decimate_regions(vertices, triangles, region, label, keep, ratio, decimate)
 
 def closest_on(points, vertices, triangles, among):
     """(host, barycentrics): per point, the triangle of `among` (indices into triangles) whose
-    surface is nearest, of the CANDIDATES with the nearest centroids, and the closest point's
-    barycentric coordinates there."""
-    k = min(CANDIDATES, len(among))
-    _, near = cKDTree(vertices[triangles[among]].mean(axis=1)).query(points, k=k)
-    near = among[near.reshape(len(points), k)]
+    surface is nearest, of the CANDIDATES nearest to it by sample points, and the closest
+    point's barycentric coordinates there. A triangle is sampled at the centroids of its
+    split into L^2 (L its longest edge over the median one, at most SAMPLE_SPLIT): by
+    centroids alone, a flat face's long triangle was not among the 32 nearest of points it
+    contains, which small triangles beside it then held by extrapolation."""
+    sample, sample_tri = _samples(vertices, triangles, among)
+    k = min(CANDIDATES, len(sample))
+    _, near = cKDTree(sample).query(points, k=k)
+    near = sample_tri[near.reshape(len(points), k)]
     best = np.full(len(points), np.inf)
     host, bary = near[:, 0].copy(), np.zeros((len(points), 3))
     for j in range(k):
@@ -489,3 +493,27 @@ def closest_on(points, vertices, triangles, among):
         best[better] = dist[better]
         host[better], bary[better] = near[better, j], b[better]
     return host, bary
+
+
+SAMPLE_SPLIT = 8
+
+
+def _samples(vertices, triangles, among):
+    """(points, triangle of each): the centroids of each triangle of `among` split in L^2."""
+    corners = vertices[triangles[among]]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    split = np.clip(np.ceil(longest / max(np.median(longest), 1e-300)), 1,
+                    SAMPLE_SPLIT).astype(np.int64)
+    points, owners = [], []
+    for level in np.unique(split):
+        at = np.nonzero(split == level)[0]
+        i, j = np.meshgrid(np.arange(level), np.arange(level), indexing="ij")
+        up = (i + j <= level - 1)
+        down = (i + j <= level - 2)
+        bary = np.concatenate([
+            np.stack([i[up] + 1 / 3, j[up] + 1 / 3], axis=1),
+            np.stack([i[down] + 2 / 3, j[down] + 2 / 3], axis=1)]) / level
+        weights = np.column_stack([1.0 - bary.sum(axis=1), bary])  # (s, 3)
+        points.append(np.einsum("sc,kcd->ksd", weights, corners[at]).reshape(-1, 3))
+        owners.append(np.repeat(among[at], len(weights)))
+    return np.concatenate(points), np.concatenate(owners)

@@ -133,3 +133,23 @@ def test_a_point_is_held_by_its_own_owners_surface_where_another_is_nearer():
     assert np.abs(own.apply(moved) - fine).max() < 1e-12
     nearest = proxy.embed(fine, pieces[0], cv, ct, pieces[1])
     assert np.abs(nearest.apply(moved) - fine).max() > 0.1  # the bump's top went along
+
+
+def test_a_point_inside_a_long_triangle_is_held_by_it_beside_small_ones():
+    """A flat face the decimation covered with one long triangle, small triangles beside its
+    corner: the points inside it near that corner are nearer the small ones' centroids than
+    its own. Sampled over its area, the long triangle holds them, by barycentrics alone; by
+    centroids, the small ones held them by extrapolation (weights far outside 0..1)."""
+    small, small_t = shapes.grid(nx=9, ny=9, width=0.2, height=0.2)
+    small = small + [1.0, 0.1, 0.0]  # [1, 1.2] x [0, 0.2], beside the long one's corner
+    cv = np.concatenate([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], small])
+    ct = np.concatenate([[[0, 1, 2]], small_t + 3])
+    points = np.array([[0.9, 0.05, 0.0], [0.85, 0.1, 0.0], [0.95, 0.02, 0.0]])
+    e = proxy.embed(points, np.zeros(3, int), cv, ct, np.zeros(len(ct), int))
+    assert np.abs(e.apply(cv) - points).max() < 1e-12
+    m = e.matrix.tocsr()
+    for row in range(3):
+        cols = m.indices[m.indptr[row]:m.indptr[row + 1]]
+        weights = m.data[m.indptr[row]:m.indptr[row + 1]]
+        assert set(cols[cols < len(cv)]) <= {0, 1, 2}
+        assert weights.min() >= -1e-12 and weights.max() <= 1.0 + 1e-12
