@@ -66,6 +66,19 @@ def test_a_dense_mesh_solved_on_its_copy_stays_within_half_a_percent(empty_scene
     deviation = np.linalg.norm(on_copy - full, axis=2).max(axis=1) / size
     assert np.abs(full - rest_positions(obj)).max() > 0.05 * size  # the walk moves it
     assert deviation.max() < 0.005, deviation
+    # No pleats: no edge stretches much more than the full solve stretches any (points held
+    # by small triangles beside the long one they lie in stretched edges 1.80x here, against
+    # the full solve's 1.29x; 2.97 against 1.25x on the 150k mesh's head).
+    edges = np.empty(2 * len(obj.data.edges), np.int64)
+    obj.data.edges.foreach_get("vertices", edges)
+    edges = edges.reshape(-1, 2)
+    rest = rest_positions(obj)
+
+    def stretch(x):
+        return (np.linalg.norm(x[:, edges[:, 0]] - x[:, edges[:, 1]], axis=2)
+                / np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)).max()
+
+    assert stretch(on_copy) < 1.25 * stretch(full), (stretch(on_copy), stretch(full))
     print(f"dense CesiumMan: {len(obj.data.vertices)} vertices on a copy of {copy}, "
           f"worst frame {100 * deviation.max():.2f}% off")
 
