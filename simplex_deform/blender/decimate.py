@@ -1,6 +1,6 @@
-"""A decimated copy of a mesh for the solve (core.proxy): Blender's Decimate modifier on a
-throw-away object in a throw-away scene, keeping the vertices asked for where they are. No
-linear algebra.
+"""A decimated copy of a mesh for the solve (core.proxy): Blender's Decimate modifier on
+throw-away objects (one per part, evaluated together: in parallel) in a throw-away scene,
+keeping the vertices asked for where they are and each face's label. No linear algebra.
 
 The scene is its own: evaluating the object in the user's scene ran the depsgraph handlers,
 which bound the mesh again from inside its own bind (a file opened and played, rendered or
