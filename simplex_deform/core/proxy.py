@@ -397,9 +397,11 @@ def _presplit(vertices, triangles, label, keep, target, decimate):
 
 
 def _regions(vertices, triangles, label, parts):
-    """(m,) a region per triangle, numbered from 0: the labels' triangles, each cut in slabs
-    of about 1/parts of the triangles along the longest side of its bounding box where it has
-    more."""
+    """(m,) a part per triangle, numbered from 0, about `parts` of them: the labels'
+    triangles, each cut in slabs of about 1/parts of the triangles along the longest side of
+    its bounding box where it has more, and the small ones packed together up to that size
+    (their borders are owner boundaries, kept either way: a rig with hundreds of bones makes
+    a few dozen objects, not hundreds)."""
     size = len(triangles) / parts
     counts = np.bincount(label)
     out = label * parts  # room for each label's slabs
@@ -411,7 +413,19 @@ def _regions(vertices, triangles, label, parts):
         rank = np.empty(len(at), np.int64)
         rank[np.argsort(corners[:, :, axis].mean(axis=1), kind="stable")] = np.arange(len(at))
         out[at] += rank * slabs // len(at)
-    return np.unique(out, return_inverse=True)[1].ravel()
+    region = np.unique(out, return_inverse=True)[1].ravel()
+    # Pack: regions in order of size, each into the first part it fits (or a new one).
+    counts = np.bincount(region)
+    part = np.empty(len(counts), np.int64)
+    filled = []
+    for r in np.argsort(-counts, kind="stable"):
+        fits = next((p for p, n in enumerate(filled) if n + counts[r] <= 1.5 * size), None)
+        if fits is None:
+            fits = len(filled)
+            filled.append(0)
+        filled[fits] += counts[r]
+        part[r] = fits
+    return part[region]
 
 
 def _decimate_regions(vertices, triangles, region, label, keep, ratio, decimate):
