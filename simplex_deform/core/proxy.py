@@ -31,7 +31,7 @@ SMALL_PIECE = 1000  # a piece with fewer vertices is solved as it is
 # user's check). At 3 both won: 150k on a 50k copy, 25.8 against 36.9 ms a frame in the core,
 # a 3.5 against 3.8 s bind (script).
 COPY_FACTOR = 3.0
-CANDIDATES = 4  # copy triangles tried per vertex for its closest point (nearest centroids)
+CANDIDATES = 4  # copy triangles tried per vertex for its closest point (closest_on)
 
 
 MIXED = -2  # vertex_owners: a vertex whose faces have several owners
@@ -93,8 +93,7 @@ SOUND_NORMAL = 0.25
 def _sound(vertices, triangles, vertex_normals):
     """(m,) the triangles whose corners' vertex normals all lean toward their own normal by at
     least SOUND_NORMAL: the ones the embedding's offsets can be held in."""
-    u = vertices[triangles]
-    face = np.cross(u[:, 1] - u[:, 0], u[:, 2] - u[:, 0])
+    face = meshlib.triangle_normals(vertices, triangles)
     face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-300)
     lean = np.einsum("kic,kc->ki", vertex_normals[triangles], face)
     return lean.min(axis=1) >= SOUND_NORMAL
@@ -366,9 +365,9 @@ def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
 # The first pass of a dense mesh's decimation (_presplit): for a mesh more than PRESPLIT
 # times the copy's target, to PRESPLIT times the target in about PARTS parts. Measured at
 # 150k vertices on a 20k copy (bench --blender's mesh, and smoothed: README, Solve
-# Vertices): Decimate 1.6 -> 0.75 s (the parts 0.35 s, the whole 0.40 s), the copy 0.19 ->
-# 0.22% and 0.37 -> 0.33% of the size off the full solve; PRESPLIT 2: 0.26 s for the whole
-# but 0.46% smoothed; 32 parts: no faster (their cuts keep more for the whole pass).
+# Vertices): Decimate 1.6 -> 0.75 s (the parts 0.35 s, the whole 0.40 s), the copy 0.20%
+# (flat split) and 0.30% (smoothed) of the size off the full solve; PRESPLIT 2: 0.26 s for
+# the whole but 0.46% smoothed; 32 parts: no faster (their cuts keep more for the whole pass).
 PRESPLIT = 3.0
 PARTS = 16
 
@@ -381,9 +380,9 @@ def _presplit(vertices, triangles, label, keep, target, decimate):
     copy's size, so that where its vertices go is chosen over the whole surface (the regions
     decimated apart to the copy's size, each to the same share of its own, put the smoothed
     150k copy 0.43% off the full solve, against 0.33%; 0.61% before the sound hosts and the
-    owners carried through). (vertices, triangles, label per triangle,
-    source: the input vertex each vertex is, -1 for new ones), or None where a part lost a
-    vertex it had to keep (the parts would not join there)."""
+    owners carried through). (vertices, triangles, label per triangle, source: the input
+    vertex each vertex is, -1 for new ones), or None where a part lost a vertex it had to keep
+    (the parts would not join there)."""
     region = _regions(vertices, triangles, label, PARTS)
     lo, hi = meshlib.owner_range(triangles.ravel(), np.repeat(region, 3), len(vertices))
     hold = keep | (lo < hi)  # where a region was cut in slabs: kept, so they join there
