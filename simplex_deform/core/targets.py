@@ -974,10 +974,15 @@ def _relative_maps(skeleton, bones, jp, jc, phi):
 def _compose(a, b, out):
     """out = a ∘ b for affine maps held as (3, 4, k): the rows of a's linear part times b,
     plus a's translation."""
-    np.multiply(a[:, 0, None], b[None, 0], out=out)
-    out += a[:, 1, None] * b[None, 1]
-    out += a[:, 2, None] * b[None, 2]
-    out[:, 3] += a[:, 3]
+    # Row by row: (k,) times (4, k) runs 2.6x faster than one (3, 1, k) x (1, 4, k) broadcast.
+    term = np.empty(b.shape[1:])
+    for i in range(3):
+        row = out[i]
+        np.multiply(a[i, 0], b[0], out=row)
+        for c in (1, 2):
+            np.multiply(a[i, c], b[c], out=term)
+            row += term
+        row[3] += a[i, 3]
 
 
 def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi, widen=None):
@@ -1047,9 +1052,18 @@ def stretch_axes(skeleton, drivers):
 def _stretched_axes(drivers, chains, limb):
     """(E, 3) M_D d_j of each (driver D, joint j) pair, d_j the limb's rest direction (limb,
     (J, 3)); chains the drivers' maps as (3, 4, K)."""
-    d = limb[drivers.stretch_joint].T  # (3, E)
-    maps = np.take(chains[:, :3], drivers.stretch_source, axis=2)  # (3, 3, E) linear parts
-    return (maps[:, 0] * d[0] + maps[:, 1] * d[1] + maps[:, 2] * d[2]).T
+    d = np.ascontiguousarray(limb.T).take(drivers.stretch_joint, axis=1)  # (3, E)
+    source = drivers.stretch_source
+    out = np.empty((len(source), 3))
+    term = np.empty(len(source))
+    for i in range(3):  # row by row on contiguous (E,) vectors: 1.6x faster than (3, 3, E)
+        row = chains[i]
+        np.multiply(row[0].take(source), d[0], out=term)
+        out[:, i] = term
+        for c in (1, 2):
+            np.multiply(row[c].take(source), d[c], out=term)
+            out[:, i] += term
+    return out
 
 
 # The least a band face may shrink along the limb (_stretch_share). Measured with bench --quality
