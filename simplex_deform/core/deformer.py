@@ -27,6 +27,7 @@ ENERGIES = ("anchor", "beta")
 PATHS = ("auto", "solve", "phi")
 PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
 NOT_FIXED = -2  # _constraints: the vertex is a free unknown
+PHI_MEMORY = 256 * 2**20  # bytes Φ may take (bind's phi_memory)
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
 TIMING_REPEATS = 3
 PHI_BLOCK_COLUMNS = 16  # Φ is solved this many columns at a time (build_phi)
@@ -135,7 +136,7 @@ def bind(
     dim=None,
     path="auto",
     solver="auto",
-    phi_memory=256 * 2**20,
+    phi_memory=PHI_MEMORY,
     phi_dtype="float64",
     progress=None,
 ):
@@ -483,7 +484,18 @@ class SimplexDeformer:
         to_rhs = sp.csr_matrix((to_rhs.data, to_rhs.indices, to_rhs.indptr),
                                shape=(len(split.free), point_map.shape[0]))
         self._fixed_map = fixed_map.tocsr()
-        self._rhs_map = split.reduce_free(to_rhs @ point_map, self._fixed_map).tocsr()
+        rhs_map = split.reduce_free(to_rhs @ point_map, self._fixed_map).tocsr()
+        # θ rows no vertex sees (_unseen_translations): their right-hand side is round-off
+        # (CesiumMan at 37k, hard boundaries: 18 of 76 rows, 3e-15 of the largest entry).
+        unseen = _unseen_translations(self.drivers.point_weights, len(self.triangles),
+                                      self._fixed_map, self._stride, system.beta)
+        if len(unseen):
+            keep = np.ones(rhs_map.shape[1])
+            keep[unseen] = 0.0
+            rhs_map = rhs_map @ sp.diags(keep)
+            rhs_map.eliminate_zeros()
+        self._rhs_map = rhs_map.tocsr()
+        self._seen_rows = np.setdiff1d(np.arange(self._theta_rows), unseen)
         # A frame applies the drivers' columns as they are and the bend stretch's through
         # StretchMap (its terms are 4 frame coefficients times one vector per pair).
         n_joints = len(self.drivers.joint_child)
@@ -614,7 +626,10 @@ class SimplexDeformer:
         if path == "phi":
             if self.phi is None:
                 raise InvalidInputError("the Φ path was not prepared for this bind")
-            xy = self.phi @ self._theta(frame).astype(self.phi.dtype, copy=False)
+            theta = self._theta(frame)
+            if len(self._seen_rows) < len(theta):
+                theta = theta[self._seen_rows]
+            xy = self.phi @ theta.astype(self.phi.dtype, copy=False)
         else:
             blocks, vectors, coef = frame
             xy = np.empty((len(self.rest), self.dim))
@@ -631,16 +646,19 @@ class SimplexDeformer:
     # ---- path choice ------------------------------------------------------------------------
 
     def phi_bytes(self):
-        return self.phi_dtype.itemsize * len(self.rest) * self._theta_rows
+        return self.phi_dtype.itemsize * len(self.rest) * len(self._seen_rows)
 
     def build_phi(self):
-        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3), a block of
-        columns at a time straight into Φ's dtype: the bind's peak holds Φ plus one block,
-        not Φ in float64 and the dense right-hand sides besides."""
-        columns = self._theta_rows
+        """Precompute Φ = the solution for each column of θ (DESIGN.md §1.3) that a vertex
+        sees, a block of columns at a time straight into Φ's dtype: the bind's peak holds Φ
+        plus one block, not Φ in float64 and the dense right-hand sides besides."""
+        seen = self._seen_rows
+        columns = len(seen)
         phi = np.empty((len(self.rest), columns), dtype=self.phi_dtype)
         fixed_map = sp.hstack([self._fixed_map, self._fixed_stretch.linear()], format="csc")
         rhs_map = sp.hstack([self._rhs_map, self._rhs_stretch.linear()], format="csc")
+        if columns < self._theta_rows:
+            fixed_map, rhs_map = fixed_map[:, seen], rhs_map[:, seen]
         for start in range(0, columns, PHI_BLOCK_COLUMNS):
             block = slice(start, min(columns, start + PHI_BLOCK_COLUMNS))
             if len(self.fixed):
@@ -662,7 +680,7 @@ class SimplexDeformer:
         solve_time = _best_time(lambda: self._positions(frame, "solve"),
                                 TIMING_REPEATS if choice else 1)
         report.frame_seconds["solve"] = solve_time
-        est_phi_bind = solve_time * self._theta_rows / self.dim
+        est_phi_bind = solve_time * len(self._seen_rows) / self.dim
         want_phi = path == "phi" or (choice and est_phi_bind <= PHI_BIND_BUDGET)
         if want_phi:
             t0 = time.perf_counter()
@@ -676,6 +694,31 @@ class SimplexDeformer:
                 self.phi = None
         else:
             report.path = path
+
+
+def _unseen_translations(point_weights, n_triangles, fixed_map, stride, beta):
+    """θ rows (drivers' translations T') that move no vertex: without the translation term
+    the energy compares each triangle's deformation gradient (system.py), blind to a
+    translation its three corners share, so a driver that weighs all three corners of each of
+    its triangles equally, and that no fixed vertex follows, moves nothing by its T' (a plain
+    bone's map; a blended or twisted band face's corners differ). point_weights: (P, K), the
+    triangles' corners first (3 per triangle)."""
+    k = point_weights.shape[1]
+    if beta > 0 or k == 0:
+        return np.zeros(0, np.int64)
+    w = sp.coo_matrix(point_weights)
+    corner = w.row < 3 * n_triangles
+    key = (w.row[corner] // 3).astype(np.int64) * k + w.col[corner]
+    order = np.argsort(key, kind="stable")
+    key, value = key[order], w.data[corner][order]
+    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    count = np.diff(np.r_[start, len(key)])
+    equal = (count == 3) & (np.maximum.reduceat(value, start) == np.minimum.reduceat(value, start))
+    seen = np.zeros(k, bool)
+    seen[key[start[~equal]] % k] = True
+    rows = stride * np.flatnonzero(~seen) + stride - 1  # each driver's T' row
+    followed = np.diff(sp.csc_matrix(fixed_map).indptr)[rows] > 0
+    return rows[~followed]
 
 
 class StretchMap:

@@ -273,6 +273,7 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     say(0.2, "binding the decimated copy")
     # The embedding needs only the copy: it is found on a second thread while the copy is
     # bound (numpy and cKDTree run without the GIL): at 150k vertices the bind 3.0 -> 2.45 s.
+    path = options.pop("path", "auto")
     with ThreadPoolExecutor(max_workers=1) as pool:
         embedding = pool.submit(embed, rest, mesh.piece, copy.vertices, copy.triangles,
                                 copy.piece, copy.exact, copy.live,
@@ -280,9 +281,12 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
         copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
                                       pins=copy.exact[pins], pin_drivers=pin_drivers,
                                       progress=lambda f, text: say(0.2 + 0.7 * f, text),
-                                      **options)
+                                      path="solve", **options)
         say(0.9, "embedding")
         embedding = embedding.result()
+    # The frame path is timed once the embedding's thread is done: timed beside it, Φ read
+    # 2.4x slower (150k vertices, hard boundaries: 2.7 against 1.1 ms) and lost to the solve.
+    copy_deformer.choose_path(path, options.get("phi_memory", deformer.PHI_MEMORY))
     copy_deformer.report.faces = int(tri_face.max()) + 1
     say(1.0, "bound")
     return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone(),

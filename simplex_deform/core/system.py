@@ -86,6 +86,7 @@ class ReducedSystem:
 
     matrix: sp.csr_matrix  # (n, n)
     to_rhs: sp.csr_matrix  # (n, 3 m)
+    beta: float = 0.0  # the translation term's weight (0: K and to_rhs see no translation)
 
 
 def assemble(simplices, n_vertices, beta):
@@ -107,4 +108,4 @@ def assemble(simplices, n_vertices, beta):
          np.arange(0, CORNERS * CORNERS * m + 1, CORNERS)),
         shape=(n_vertices, s.n_points),
     )
-    return ReducedSystem(((k + k.T) * 0.5).tocsr(), to_rhs.tocsr())
+    return ReducedSystem(((k + k.T) * 0.5).tocsr(), to_rhs.tocsr(), float(beta))

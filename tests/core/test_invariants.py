@@ -88,6 +88,27 @@ def test_phi_path_equals_solve_path(targets, rng):
         assert np.abs(a - v).max() > 0.1
 
 
+@pytest.mark.parametrize("dim", [3, 2])
+def test_phi_leaves_out_the_translations_no_vertex_sees(dim, rng):
+    """Anchored, with hard boundaries, the energy sees each bone's rotation but only the
+    anchor's bone's translation: Φ holds the other bone's T' row no more, and still equals the
+    solve; the β term sees every translation."""
+    v, t, sk, owner = _tube() if dim == 3 else _grid()
+    rows = (dim + 1) * sk.count
+    plain = bind(v, t, owner, sk, path="phi")
+    assert plain.phi.shape[1] == rows - (sk.count - 1)
+    assert bind(v, t, owner, sk, path="phi", energy="beta").phi.shape[1] == rows
+    for _ in range(3):
+        pose = np.stack([random_rigid(rng), random_rigid(rng)]) if dim == 3 else \
+            np.stack([_planar_rigid(rng), _planar_rigid(rng)])
+        pose[:, :, 3] *= 50.0  # far translations: a dropped row that mattered would show
+        a, b = plain.deform(pose, path="phi"), plain.deform(pose, path="solve")
+        assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+        moved = pose.copy()
+        moved[1, :, 3] += 7.0  # the child's translation alone: it moves nothing
+        assert np.abs(plain.deform(moved, path="phi") - a).max() <= 1e-10 * np.abs(a).max()
+
+
 def test_auto_path_measures_both_and_keeps_the_faster():
     v, t, sk, owner = _tube()
     report = bind(v, t, owner, sk).report
