@@ -62,6 +62,7 @@ ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
 PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
+RIGIFY = ("human", "wolf", "bird")  # bench/rigify_characters.py
 
 
 # ---- the Blender layer: every bpy-facing call of the bench is in this section -------------
@@ -493,6 +494,31 @@ def run_creature(name, out_dir, method_names, say):
     return rows
 
 
+def run_rigify(name, out_dir, method_names, say):
+    """The rows of one character built from a Rigify metarig (bench/rigify_characters.py)."""
+    from . import rigify_characters
+
+    label = f"Rigify {name}"
+    say(f"{label}:")
+    obj, arm = rigify_characters.build(name)
+    case = Case(obj, arm)
+    say(f"  {len(case.rest)} vertices, {case.self_intersections(case.rest)} crossing pairs at "
+        "rest")
+    poses = rigify_characters.poses(name)
+    groups = [(pose, [lambda s=spec: rigify_characters.set_pose(arm, s)], None)
+              for pose, spec in poses.items()]
+    rows = evaluate(case, groups, method_names, say)
+    for row in rows:
+        row["case"] = label
+    if out_dir and name in rigify_characters.PICTURES:
+        pose, direction = rigify_characters.PICTURES[name]
+        path = os.path.join(out_dir, f"quality_rigify_{name}.png")
+        triptych(case, lambda: rigify_characters.set_pose(arm, poses[pose]), path,
+                 direction=direction)
+        say(f"picture: {path}")
+    return rows
+
+
 def run_animations(data_dir, out_dir, method_names, say, rigs=ANIMATED):
     import bpy
 
@@ -695,7 +721,7 @@ def check_defaults(rows):
 
 
 def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
-    """only: a subset of "poses", "animations" and CREATURES' names (None: all)."""
+    """only: a subset of "poses", "animations", "rigify" and CREATURES' names (None: all)."""
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     names = methods()
@@ -707,6 +733,9 @@ def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
             rows += run_creature(name, out_dir, names, say)
     if only is None or "animations" in only:
         rows += run_animations(data_dir, out_dir, names, say)
+    for name in RIGIFY:
+        if only is None or "rigify" in only:
+            rows += run_rigify(name, out_dir, names, say)
     for r in rows:
         r.pop("per_frame_volume", None)
     say(table(rows))
