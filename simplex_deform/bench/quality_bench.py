@@ -8,11 +8,12 @@ of 60–120° at several joints at once), a procedural finger (short phalanges c
 every joint), a hand (a palm with five three-bone fingers: one curled, the thumb, a fist, a
 spread) and five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod,
 U tube), the animations of CesiumMan, Fox and RiggedFigure, RobotExpressive's skinned
-hands, and the procedural character of the real-character tests (bench/characters.py: an arm's
-skin holding an elbow ball and nine finger segments, and a torso). Simplex Deform is bound
-through `core.deformer.bind` on the arrays the extension reads (blender/inputs.py), with
-ownership from the rig's weights (DESIGN.md §1.4), so every variant (also ones the UI does not
-offer, like the legacy band) is measured the same way.
+hands, the procedural character of the real-character tests (bench/characters.py: an arm's
+skin holding an elbow ball and nine finger segments, and a torso), and three characters built
+from Blender's Rigify metarigs (bench/rigify_characters.py: a human, a wolf, a bird). Simplex
+Deform is bound through `core.deformer.bind` on the arrays the extension reads
+(blender/inputs.py), with ownership from the rig's weights (DESIGN.md §1.4), so every variant
+(also ones the UI does not offer, like the legacy band) is measured the same way.
 """
 
 import json

@@ -106,3 +106,26 @@ def _lost(quality, rows):
     fold-overs or crossing pairs than LBS, DQS or LBS + CS, or no less distortion than LBS."""
     return [line for line in quality.check_defaults(rows).splitlines()
             if not line.endswith(": wins")]
+
+
+def test_a_wolf_built_from_blenders_metarig_crouches_without_folding(quality):
+    """A character made as a Blender user might (bench/rigify_characters.py: Rigify's wolf
+    metarig, a Skin modifier, automatic weights), which the defaults were not chosen on: one
+    closed skin, every vertex weighted; crouching (hips 50°, knees 110°, hocks 90°, tail 60°),
+    the defaults fold no face over, cross themselves less than LBS and distort less."""
+    from importlib import import_module
+
+    package = quality.__name__.rsplit(".", 2)[0]  # ...simplex_deform
+    rigify = import_module(package + ".bench.rigify_characters")
+    mesh = import_module(package + ".core.mesh")
+    obj, arm = rigify.build("wolf")
+    case = quality.Case(obj, arm)
+    assert case.weights.sum(axis=1).min() > 0  # bone heat reached every vertex
+    assert mesh.connected_components(len(case.rest), case.tris)[0] == 1
+    pose = "crouch: hips 50°, knees 110°, hocks 90°, tail 60°"
+    groups = [(pose, [lambda: rigify.set_pose(arm, rigify.poses("wolf")[pose])], None)]
+    rows = {r["method"]: r for r in quality.evaluate(case, groups, ["LBS", quality.DEFAULTS])}
+    ours, lbs = rows[quality.DEFAULTS], rows["LBS"]
+    assert lbs["folds"] > 0 and ours["folds"] == 0
+    assert ours["intersections"] < lbs["intersections"]
+    assert ours["distortion"] < lbs["distortion"]
