@@ -63,7 +63,7 @@ ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
 PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
-RIGIFY = ("human", "wolf", "bird")  # bench/rigify_characters.py
+RIGIFY = ("human", "wolf", "bird", "human, generated rig")  # bench/rigify_characters.py
 
 
 # ---- the Blender layer: every bpy-facing call of the bench is in this section -------------

@@ -3,7 +3,9 @@
 
 Each is one skin: a Skin modifier over a graph of the metarig's deform bones (radii per bone,
 below), Subdivision Surface level 2, applied; then Blender's automatic weights (bone heat). The
-defaults were not chosen on them. Poses bend several joints at once, 20-120°.
+defaults were not chosen on them. Poses bend several joints at once, 20-120°. GENERATED: the
+basic human's skin on the rig Rigify generates from its metarig (ORG, MCH and DEF bones, the DEF
+bones hanging from ORG bones), posed by its FK controls.
 """
 
 import contextlib
@@ -80,6 +82,10 @@ SPECS = {
                 "shin.R": "spine.004"},
         snap=set(), one_segment=lambda n: n.startswith(("spine", "neck", "head")), step=0.02),
 }
+SPECS["basic human"] = dict(
+    SPECS["human"], module="rigify.metarigs.Basic.basic_human",
+    keep=lambda n: not n.startswith(("breast", "pelvis", "heel")), skip=set(), attach={})
+GENERATED = "human, generated rig"  # the basic human's skin on the rig Rigify generates
 PICTURES = {"wolf": ("crouch: hips 50°, knees 110°, hocks 90°, tail 60°", (-1.0, -0.25, -0.1))}
 
 
@@ -161,6 +167,16 @@ def poses(name):
                 [("spine.006", "X", 40, BACK), ("neck.001", "X", 40, BACK),
                  ("neck.002", "X", 30, BACK), ("head", "X", 40, DOWN),
                  ("spine.005", "Z", 30, OUT)] + _sides("Wing.001", "Z", 80, BACK)}
+    if name == GENERATED:  # the generated rig's FK controls
+        return {
+            "arms: shoulders 60°, elbows 90°":
+                _sides("upper_arm_fk", "X", 60, FWD) + _sides("forearm_fk", "X", 90, FWD),
+            "legs: hips 70°/30°, knees 100°/60°":
+                [("thigh_fk.L", "X", 70, FWD), ("shin_fk.L", "X", 100, BACK),
+                 ("thigh_fk.R", "X", 30, BACK), ("shin_fk.R", "X", 60, BACK)],
+            "arms raised 60°, forearm twists 90°, spine 40°":
+                _sides("upper_arm_fk", "Z", 60, UP) + _twists("forearm_fk", 90)
+                + [("spine_fk.002", "X", 20, FWD), ("spine_fk.003", "X", 20, FWD)]}
     raise KeyError(name)
 
 
@@ -191,41 +207,79 @@ def build(name):
     an Armature modifier with Blender's automatic weights."""
     import bpy
 
-    spec = SPECS[name]
-    arm = _metarig(spec)
-    obj = _skin(arm, spec)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with _rigify():
+        if name == GENERATED:
+            spec = SPECS["basic human"]
+            rig = _generated(_metarig(spec["module"]))
+            bones = _metarig(spec["module"], spec["keep"])
+            obj = _skin(bones, spec)
+            bpy.data.objects.remove(bones)
+            for limb in ("upper_arm_parent", "thigh_parent"):
+                for side in (".L", ".R"):
+                    rig.pose.bones[limb + side]["IK_FK"] = 1.0  # posed by its FK controls
+        else:
+            spec = SPECS[name]
+            rig = _metarig(spec["module"], spec["keep"])
+            obj = _skin(rig, spec)
     for o in bpy.context.scene.objects:
         o.select_set(False)
     obj.select_set(True)
-    arm.select_set(True)
-    bpy.context.view_layer.objects.active = arm
+    rig.select_set(True)
+    bpy.context.view_layer.objects.active = rig
     bpy.ops.object.parent_set(type="ARMATURE_AUTO")
-    return obj, arm
+    return obj, rig
 
 
-def _metarig(spec):
+@contextlib.contextmanager
+def _rigify():
+    """Rigify enabled (in the preferences too: its register() reads them) for the block, and
+    as it was after."""
     import addon_utils
+
+    was_enabled = addon_utils.check("rigify")[1]
+    with contextlib.redirect_stdout(io.StringIO()):
+        addon_utils.enable("rigify", default_set=True)
+    try:
+        yield
+    finally:
+        if not was_enabled:
+            addon_utils.disable("rigify", default_set=True)
+
+
+def _metarig(module, keep=None):
+    """A metarig of the Rigify module; with `keep`, only the bones it keeps, all deforming."""
     import bpy
 
-    bpy.ops.wm.read_homefile(use_empty=True)
-    with contextlib.redirect_stderr(io.StringIO()):
-        # Rigify's register() can raise on a missing preference; its metarigs import anyway.
-        with contextlib.suppress(Exception):
-            addon_utils.enable("rigify")
-    create = importlib.import_module(spec["module"]).create
     data = bpy.data.armatures.new("Rig")
     arm = bpy.data.objects.new("Rig", data)
     bpy.context.scene.collection.objects.link(arm)
     bpy.context.view_layer.objects.active = arm
-    create(arm)
-    bpy.ops.object.mode_set(mode="EDIT")
-    for bone in list(data.edit_bones):
-        if not spec["keep"](bone.name):
-            data.edit_bones.remove(bone)
-    bpy.ops.object.mode_set(mode="OBJECT")
-    for bone in data.bones:
-        bone.use_deform = True
+    importlib.import_module(module).create(arm)
+    if keep is not None:
+        bpy.ops.object.mode_set(mode="EDIT")
+        for bone in list(data.edit_bones):
+            if not keep(bone.name):
+                data.edit_bones.remove(bone)
+        bpy.ops.object.mode_set(mode="OBJECT")
+        for bone in data.bones:
+            bone.use_deform = True
     return arm
+
+
+def _generated(metarig):
+    """The rig Rigify generates from `metarig` (which is removed)."""
+    import bpy
+
+    for o in bpy.context.scene.objects:
+        o.select_set(False)
+    metarig.select_set(True)
+    bpy.context.view_layer.objects.active = metarig
+    with contextlib.redirect_stdout(io.StringIO()):
+        bpy.ops.pose.rigify_generate()
+    rig = metarig.data.rigify_target_rig
+    bpy.data.objects.remove(metarig)
+    return rig
 
 
 def _skeleton_graph(arm, spec):
