@@ -236,8 +236,10 @@ def _rigify():
     """Rigify enabled (in the preferences too: its register() reads them) for the block, and
     as it was after."""
     import addon_utils
+    import bpy
 
     was_enabled = addon_utils.check("rigify")[1]
+    handlers = list(bpy.app.handlers.load_post)
     with contextlib.redirect_stdout(io.StringIO()):
         addon_utils.enable("rigify", default_set=True)
     try:
@@ -245,6 +247,11 @@ def _rigify():
     finally:
         if not was_enabled:
             addon_utils.disable("rigify", default_set=True)
+            # Rigify 5.0's unregister leaves its load_post handler, which then fails on
+            # every file opened (its properties are gone).
+            for handler in list(bpy.app.handlers.load_post):
+                if handler not in handlers:
+                    bpy.app.handlers.load_post.remove(handler)
 
 
 def _metarig(module, keep=None):
