@@ -396,6 +396,24 @@ def rig_meshes(armature, scene):
     return bound, left
 
 
+SHAPES_NAMED = 3  # left_out_lines: bone display shapes named before "and N more"
+
+
+def left_out_lines(left_out):
+    """The lines saying which meshes were left alone and why: one per mesh, but one for all the
+    bone display shapes (a Rigify rig has 80)."""
+    shapes = [obj.name for obj, why in left_out if why == "a bone display shape"]
+    lines = [f"left '{obj.name}' alone: {why}" for obj, why in left_out
+             if why != "a bone display shape"]
+    if len(shapes) == 1:
+        lines.append(f"left '{shapes[0]}' alone: a bone display shape")
+    elif shapes:
+        named = ", ".join(f"'{n}'" for n in sorted(shapes)[:SHAPES_NAMED])
+        more = f" and {len(shapes) - SHAPES_NAMED} more" if len(shapes) > SHAPES_NAMED else ""
+        lines.append(f"left {len(shapes)} bone display shapes alone ({named}{more})")
+    return lines
+
+
 def bind_meshes(meshes, armature, settings, say=print, progress=None):
     """Bind each mesh with the given settings (names of Object.simplex_deform properties);
     returns the summaries. Raises on the first failure, with the mesh's name."""

@@ -78,8 +78,11 @@ def find_meshes(armature, names=None):
     meshes = {o.name: o for o in bpy.context.scene.objects if o.type == "MESH"}
     missing = [n for n in names if n not in meshes]
     if missing:
-        raise CommandError(f"no mesh named '{missing[0]}' (found: "
-                           f"{', '.join(sorted(meshes)) or 'none'})")
+        shapes = actions.custom_shapes(armature)  # a Rigify rig has 80: not worth naming
+        found = sorted(n for n in meshes if meshes[n].name_full not in shapes)
+        raise CommandError(f"no mesh named '{missing[0]}' (found: {', '.join(found) or 'none'}"
+                           + (f"; and {len(meshes) - len(found)} bone display shapes)"
+                              if len(found) < len(meshes) else ")"))
     return [meshes[n] for n in names], []  # named: the others were not asked for
 
 
@@ -87,8 +90,8 @@ def bind_meshes(meshes, armature, settings, say=print, left_out=()):
     """Bind each mesh (settings: names of Object.simplex_deform properties); say one line per
     mesh bound and per mesh left out."""
     summaries = actions.bind_meshes(meshes, armature, settings, say)
-    for obj, why in left_out:
-        say(f"left '{obj.name}' alone: {why}")
+    for line in actions.left_out_lines(left_out):
+        say(line)
     return summaries
 
 

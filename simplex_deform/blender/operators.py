@@ -51,8 +51,8 @@ def _report_summaries(operator, summaries, left_out=()):
                                          f"{', '.join(unused[:8])}"
                                          + (f" and {len(unused) - 8} more" if len(unused) > 8
                                             else ""))
-    for obj, why in left_out:
-        operator.report({"INFO"}, f"left '{obj.name}' alone: {why}")
+    for line in actions.left_out_lines(left_out):
+        operator.report({"INFO"}, line)
 
 
 class SIMPLEX_OT_bind(_OnMesh, bpy.types.Operator):

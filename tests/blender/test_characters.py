@@ -268,3 +268,30 @@ def test_weights_only_on_a_mesh_without_weights_says_how_to_segment(empty_scene,
     owner = np.empty(faces, dtype=np.int32)
     skin.data.attributes["simplex_bone"].data.foreach_get("value", owner)
     assert len(np.unique(owner)) > 3  # segmented, not one rigid piece
+
+
+def test_bone_display_shapes_are_left_alone_in_one_line(empty_scene, extension):
+    """A rig with many bone display shapes (a Rigify rig has 80 widget meshes) says so once,
+    naming a few; every other mesh left alone keeps its own line."""
+    actions = importlib.import_module(extension.__name__ + ".simplex_deform.blender.actions")
+    data = bpy.data.armatures.new("Rig")
+    arm = bpy.data.objects.new("Rig", data)
+    bpy.context.scene.collection.objects.link(arm)
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    for k in range(5):
+        bone = data.edit_bones.new(f"b{k}")
+        bone.head, bone.tail = (k, 0, 0), (k, 0, 1)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for k, pose_bone in enumerate(arm.pose.bones):
+        shape = bpy.data.objects.new(f"WGT-b{k}", bpy.data.meshes.new(f"WGT-b{k}"))
+        bpy.context.scene.collection.objects.link(shape)
+        pose_bone.custom_shape = shape
+    eye = bpy.data.objects.new("Eye", bpy.data.meshes.new("Eye"))
+    bpy.context.scene.collection.objects.link(eye)
+    eye.parent, eye.parent_type, eye.parent_bone = arm, "BONE", "b0"
+    _, left = actions.rig_meshes(arm, bpy.context.scene)
+    assert len(left) == 6
+    assert actions.left_out_lines(left) == [
+        "left 'Eye' alone: parented to bone 'b0': it already moves rigidly with it",
+        "left 5 bone display shapes alone ('WGT-b0', 'WGT-b1', 'WGT-b2' and 2 more)"]
