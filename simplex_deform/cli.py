@@ -238,7 +238,6 @@ def run_bench(args):
                  if args.sizes else core_bench.SIZES)
         core_bench.main(sizes=sizes, json_path=args.json)
     else:
-        ensure_registered()
         data = args.data or DEFAULT_DATA
         if not os.path.isdir(data):
             raise CommandError(f"no rig folder at {data}")
@@ -248,6 +247,7 @@ def run_bench(args):
         from .console import quiet
 
         with quiet(enabled=not args.verbose) as (say, _):
+            ensure_registered()  # Blender 5.2 logs its colour management as the module loads
             if args.segmentation:
                 from .bench import segmentation_bench
 

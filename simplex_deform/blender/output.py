@@ -137,21 +137,42 @@ def _frame_input(obj):
     return (mod, socket.identifier) if socket is not None else (None, None)
 
 
+def _input(mod, key):
+    """The modifier's input `key` as Blender 5.1+ holds it, a typed property (its `value`);
+    None in earlier versions, which hold it as an ID property of the modifier (mod[key])."""
+    typed = getattr(mod, "properties", None)
+    if typed is not None:
+        return getattr(typed.inputs, key)
+    return None
+
+
 def set_frame(obj, frame=None):
     """Mark the stored positions as belonging to `frame` (None: the current frame)."""
     mod, key = _frame_input(obj)
     if mod is None:
         return
-    mod[key] = float(scene_frame() if frame is None else frame)
+    value = float(scene_frame() if frame is None else frame)
+    typed = _input(mod, key)
+    if typed is not None:
+        typed.value = value
+    else:
+        mod[key] = value
     obj.data.update_tag()
 
 
 def stored_frame(obj):
     """The frame the stored positions belong to, or None."""
     mod, key = _frame_input(obj)
-    if mod is None or key not in mod.keys() or mod[key] == NOT_SOLVED:
+    if mod is None:
         return None
-    return mod[key]
+    typed = _input(mod, key)
+    if typed is not None:
+        value = typed.value
+    elif key in mod.keys():
+        value = mod[key]
+    else:
+        return None
+    return None if value == NOT_SOLVED else value
 
 
 def has_positions(obj, frame=None):

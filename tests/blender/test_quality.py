@@ -108,22 +108,23 @@ def _lost(quality, rows):
             if not line.endswith(": wins")]
 
 
-def test_a_wolf_built_from_blenders_metarig_crouches_without_folding(quality):
-    """A character made as a Blender user might (bench/rigify_characters.py: Rigify's wolf
+def test_a_human_built_from_blenders_metarig_bends_its_legs_without_folding(quality):
+    """A character made as a Blender user might (bench/rigify_characters.py: Rigify's human
     metarig, a Skin modifier, automatic weights), which the defaults were not chosen on: one
-    closed skin, every vertex weighted; crouching (hips 50°, knees 110°, hocks 90°, tail 60°),
-    the defaults fold no face over, cross themselves less than LBS and distort less."""
+    closed skin, every vertex weighted; a hip raised 80° over a knee bent 110° (the other leg
+    30° / 60°, the neck 60°), the defaults fold no face over, cross themselves less than LBS
+    and distort less. (The wolf's skin comes out in several pieces under Blender 5.2.)"""
     from importlib import import_module
 
     package = quality.__name__.rsplit(".", 2)[0]  # ...simplex_deform
     rigify = import_module(package + ".bench.rigify_characters")
     mesh = import_module(package + ".core.mesh")
-    obj, arm = rigify.build("wolf")
+    obj, arm = rigify.build("human")
     case = quality.Case(obj, arm)
     assert case.weights.sum(axis=1).min() > 0  # bone heat reached every vertex
     assert mesh.connected_components(len(case.rest), case.tris)[0] == 1
-    pose = "crouch: hips 50°, knees 110°, hocks 90°, tail 60°"
-    groups = [(pose, [lambda: rigify.set_pose(arm, rigify.poses("wolf")[pose])], None)]
+    pose = "legs: hips 80°/30°, knees 110°/60°, neck 60°"
+    groups = [(pose, [lambda: rigify.set_pose(arm, rigify.poses("human")[pose])], None)]
     rows = {r["method"]: r for r in quality.evaluate(case, groups, ["LBS", quality.DEFAULTS])}
     ours, lbs = rows[quality.DEFAULTS], rows["LBS"]
     assert lbs["folds"] > 0 and ours["folds"] == 0
