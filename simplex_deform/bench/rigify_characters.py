@@ -5,9 +5,8 @@ Each is one skin: a Skin modifier over a graph of the metarig's deform bones (ra
 below), Subdivision Surface level 2, applied; then Blender's automatic weights (bone heat). The
 defaults were not chosen on them (the rows in the README are Blender 5.0.1's; under 5.2 the Skin
 modifier leaves the wolf in 4 pieces and the bird in 2). Poses bend several joints at once,
-20-120°. GENERATED: the
-basic human's skin on the rig Rigify generates from its metarig (ORG, MCH and DEF bones, the DEF
-bones hanging from ORG bones), posed by its FK controls.
+20-120°. GENERATED: the basic human's skin on the rig Rigify generates from its metarig (ORG,
+MCH and DEF bones, the DEF bones hanging from ORG bones), posed by its FK controls.
 """
 
 import contextlib
