@@ -974,15 +974,10 @@ def _relative_maps(skeleton, bones, jp, jc, phi):
 def _compose(a, b, out):
     """out = a ∘ b for affine maps held as (3, 4, k): the rows of a's linear part times b,
     plus a's translation."""
-    # Row by row: (k,) times (4, k) runs 2.6x faster than one (3, 1, k) x (1, 4, k) broadcast.
-    term = np.empty(b.shape[1:])
-    for i in range(3):
-        row = out[i]
-        np.multiply(a[i, 0], b[0], out=row)
-        for c in (1, 2):
-            np.multiply(a[i, c], b[c], out=term)
-            row += term
-        row[3] += a[i, 3]
+    np.multiply(a[:, 0, None], b[None, 0], out=out)
+    out += a[:, 1, None] * b[None, 1]
+    out += a[:, 2, None] * b[None, 2]
+    out[:, 3] += a[:, 3]
 
 
 def _step_factors(skeleton, plan, settings, jc, g, g_quat, g_stretch, phi, widen=None):
