@@ -162,11 +162,11 @@ def affine_inverse(matrices, what="a transform", fix="give it a non-zero scale o
     """Inverses of (..., 4, 4) affine maps in closed form (adjugate of the linear part): far
     cheaper than LAPACK for many small matrices. Raises SingularTransformError for a map that
     cannot be inverted (check_invertible's test)."""
-    return _inverse(check_invertible(matrices, what, fix))
+    return inverse_of_invertible(check_invertible(matrices, what, fix))
 
 
-def _inverse(m):
-    """affine_inverse of maps already checked."""
+def inverse_of_invertible(m):
+    """affine_inverse of maps already checked (invertible, check_invertible)."""
     a = m[..., :3, :3]
     c0 = _cross(a[..., 1, :], a[..., 2, :])
     c1 = _cross(a[..., 2, :], a[..., 0, :])
@@ -231,7 +231,7 @@ def space_maps(mesh_world, armature_world):
         # with it, and scaling the armature back mends both.
         check_invertible(worlds[1], "the armature object")
         check_invertible(worlds[0], "the mesh object")
-    inverse = _inverse(worlds)
+    inverse = inverse_of_invertible(worlds)
     return inverse[0] @ worlds[1], inverse[1] @ worlds[0]
 
 

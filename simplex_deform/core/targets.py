@@ -44,7 +44,7 @@ from .rotations import (
     slerp,
     twist_angle,
 )
-from .skeleton import affine_inverse, bone_depths, invertible
+from .skeleton import bone_depths, inverse_of_invertible, invertible
 
 BANDS = ("limb", "bone")
 BLEND_MAPS = ("face", "bone", "joint")
@@ -823,8 +823,11 @@ def _power_slopes(n_powers, power_h_face, pairs, slope, step_joint, step_power):
 
 def joint_twists(skeleton, transforms, parent, child):
     """Twist angle of each joint's child about its rest axis relative to the joint's parent."""
-    rot, _ = polar(transforms[:, :, :3])
-    rel = np.swapaxes(rot[parent], 1, 2) @ rot[child]
+    # The rotations of the joints' bones only (a hand's 11 joints use 12 of RobotExpressive's
+    # 43 bones: 148 -> 60 us).
+    used, back = np.unique(np.concatenate([parent, child]), return_inverse=True)
+    rot, _ = polar(transforms[used, :, :3])
+    rel = np.swapaxes(rot[back[:len(parent)]], 1, 2) @ rot[back[len(parent):]]
     return twist_angle(quat_from_matrix(rel), skeleton.axes[child])
 
 
@@ -966,7 +969,7 @@ def _relative_maps(skeleton, bones, jp, jc, phi):
     g = np.tile(np.eye(4), (len(jp), 1, 1))
     live = invertible(bones[jp])
     if live.any():
-        g[live] = affine_inverse(bones[jp[live]]) @ bones[jc[live]] @ \
+        g[live] = inverse_of_invertible(bones[jp[live]]) @ bones[jc[live]] @ \
             _twist_about(skeleton, jc[live], -phi[live])
     return g
 
