@@ -61,6 +61,12 @@ def find_armature(name=None):
     if not armatures:
         raise CommandError("the file has no armature: give --armature or add one")
     if len(armatures) > 1:
+        # The one that deforms meshes (a Rigify file also holds the metarig, which deforms none).
+        deforming = [a for a in armatures if any(
+            m.type == "ARMATURE" and m.object == a
+            for o in bpy.context.scene.objects if o.type == "MESH" for m in o.modifiers)]
+        if len(deforming) == 1:
+            return deforming[0]
         raise CommandError(f"several armatures ({', '.join(o.name for o in armatures)}): "
                            "choose one with --armature")
     return armatures[0]

@@ -177,3 +177,24 @@ def test_named_meshes_bind_alone_and_a_refused_one_is_named_once(tmp_path, exten
     assert code == 1 and out == ""
     (line,) = err.strip().splitlines()
     assert "'Head' is parented to bone 'Head'" in line and "'Head': 'Head'" not in line, line
+
+
+def test_of_several_armatures_bind_takes_the_one_meshes_are_deformed_by(tmp_path, extension):
+    """A Rigify file holds the metarig beside the generated rig: the rig the meshes' Armature
+    modifiers name is taken; with two such rigs, --armature is asked for."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(DATA / "RiggedSimple.glb"))
+    rig = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    metarig = bpy.data.objects.new("metarig", bpy.data.armatures.new("metarig"))
+    bpy.context.scene.collection.objects.link(metarig)
+    path = tmp_path / "two.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, out, err = run("bind", path, "--out", tmp_path / "bound.blend")
+    assert code == 0, err
+    assert out.startswith("bound 'Cylinder'")
+    other = bpy.data.objects["Cylinder"].copy()
+    bpy.context.scene.collection.objects.link(other)
+    next(m for m in other.modifiers if m.type == "ARMATURE").object = metarig
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, _, err = run("bind", path, "--out", tmp_path / "bound.blend")
+    assert code == 1 and "several armatures" in err and rig.name in err and "metarig" in err
