@@ -35,8 +35,8 @@ def _prefixed(table, name, length):
 # Each spec: the metarig module, which bones stay (every one kept deforms), the skin radius per
 # bone, bones that deform but get no skin of their own (covered by the body: a connector from
 # the nearest ancestor replaces them), bones whose skin starts at another bone's, bones whose
-# skin starts at the nearest node of an ancestor (snap), one segment per bone (others are split
-# every `step`), and the camera direction of its picture's pose.
+# skin starts at the nearest node of an ancestor (snap), and which bones are one segment
+# (others are split every `step`).
 SPECS = {
     "human": dict(
         module="rigify.metarigs.human",
@@ -223,13 +223,20 @@ def build(name):
             spec = SPECS[name]
             rig = _metarig(spec["module"], spec["keep"])
             obj = _skin(rig, spec)
-    for o in bpy.context.scene.objects:
-        o.select_set(False)
-    obj.select_set(True)
-    rig.select_set(True)
-    bpy.context.view_layer.objects.active = rig
+    _select(obj, rig)
     bpy.ops.object.parent_set(type="ARMATURE_AUTO")
     return obj, rig
+
+
+def _select(*objects):
+    """Only `objects` selected, the last one active (what an operator on them reads)."""
+    import bpy
+
+    for o in bpy.context.scene.objects:
+        o.select_set(False)
+    for o in objects:
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = objects[-1]
 
 
 @contextlib.contextmanager
@@ -279,10 +286,7 @@ def _generated(metarig):
     """The rig Rigify generates from `metarig` (which is removed)."""
     import bpy
 
-    for o in bpy.context.scene.objects:
-        o.select_set(False)
-    metarig.select_set(True)
-    bpy.context.view_layer.objects.active = metarig
+    _select(metarig)
     with contextlib.redirect_stdout(io.StringIO()):
         bpy.ops.pose.rigify_generate()
     rig = metarig.data.rigify_target_rig

@@ -36,13 +36,21 @@ def check_bindable(obj):
                         "move it twice)")
 
 
+DISPLAY_SHAPE = "a bone display shape"  # why such a mesh is left alone (left_out_lines)
+
+
+def deformed_by(obj, armature):
+    """Whether one of obj's Armature modifiers names `armature`."""
+    return any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
+
+
 def moves_with_rig(obj, armature, shapes=None):
     """Why a mesh that no Armature modifier of `armature` deforms already moves with it (or is
     not part of the character), else None. shapes: custom_shapes(armature), when known."""
-    if any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers):
+    if deformed_by(obj, armature):
         return None
     if obj.name_full in (custom_shapes(armature) if shapes is None else shapes):
-        return "a bone display shape"
+        return DISPLAY_SHAPE
     if obj.parent == armature and obj.parent_type == "BONE":
         return f"parented to bone '{obj.parent_bone}': it already moves rigidly with it"
     return None
@@ -380,10 +388,10 @@ def rig_meshes(armature, scene):
     for obj in scene.objects:
         if obj.type != "MESH":
             continue
-        deformed = any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
+        deformed = deformed_by(obj, armature)
         why = None if deformed else moves_with_rig(obj, armature, shapes)
         if obj.name_full in shapes:
-            left.append((obj, "a bone display shape"))
+            left.append((obj, DISPLAY_SHAPE))
         elif deformed and len(obj.data.polygons) == 0:
             left.append((obj, "no faces"))
         elif deformed:
@@ -402,11 +410,10 @@ SHAPES_NAMED = 3  # left_out_lines: bone display shapes named before "and N more
 def left_out_lines(left_out):
     """The lines saying which meshes were left alone and why: one per mesh, but one for all the
     bone display shapes (a Rigify rig has 80)."""
-    shapes = [obj.name for obj, why in left_out if why == "a bone display shape"]
-    lines = [f"left '{obj.name}' alone: {why}" for obj, why in left_out
-             if why != "a bone display shape"]
+    shapes = [obj.name for obj, why in left_out if why == DISPLAY_SHAPE]
+    lines = [f"left '{obj.name}' alone: {why}" for obj, why in left_out if why != DISPLAY_SHAPE]
     if len(shapes) == 1:
-        lines.append(f"left '{shapes[0]}' alone: a bone display shape")
+        lines.append(f"left '{shapes[0]}' alone: {DISPLAY_SHAPE}")
     elif shapes:
         named = ", ".join(f"'{n}'" for n in sorted(shapes)[:SHAPES_NAMED])
         more = f" and {len(shapes) - SHAPES_NAMED} more" if len(shapes) > SHAPES_NAMED else ""

@@ -62,9 +62,8 @@ def find_armature(name=None):
         raise CommandError("the file has no armature: give --armature or add one")
     if len(armatures) > 1:
         # The one that deforms meshes (a Rigify file also holds the metarig, which deforms none).
-        deforming = [a for a in armatures if any(
-            m.type == "ARMATURE" and m.object == a
-            for o in bpy.context.scene.objects if o.type == "MESH" for m in o.modifiers)]
+        meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
+        deforming = [a for a in armatures if any(actions.deformed_by(o, a) for o in meshes)]
         if len(deforming) == 1:
             return deforming[0]
         raise CommandError(f"several armatures ({', '.join(o.name for o in armatures)}): "

@@ -1054,7 +1054,7 @@ def _stretched_axes(drivers, chains, limb):
     source = drivers.stretch_source
     out = np.empty((len(source), 3))
     term = np.empty(len(source))
-    for i in range(3):  # row by row on contiguous (E,) vectors: 1.6x faster than (3, 3, E)
+    for i in range(3):  # row by row on contiguous (E,) vectors (37k: 0.65 -> 0.45 ms)
         row = chains[i]
         np.multiply(row[0].take(source), d[0], out=term)
         out[:, i] = term
