@@ -98,7 +98,8 @@ def bind_object(obj, progress=None, record_rest=False):
     t0 = time.perf_counter()
     check_bindable(obj)
     s = obj.simplex_deform
-    adopt_modifier_armature(obj)
+    if adopt_modifier_armature(obj):
+        s.bind_adopted_armature = True
     arm = s.armature
     summary = BindSummary(obj.name)
     mesh = inputs.read_mesh(obj)  # read once for ownership, the bind and the skeleton
@@ -180,6 +181,7 @@ def bind(obj, progress=None):
     from . import bake
 
     s = obj.simplex_deform
+    had_armature = s.armature is not None
     try:
         summary = bind_object(obj, progress, record_rest=True)
         bake.remove_bake(obj)  # binding again means live output: a stale bake would hide it
@@ -195,10 +197,13 @@ def bind(obj, progress=None):
         if s.last_error:
             raise BindError(s.last_error)
     except SimplexDeformError:
-        if not had_ownership and obj.simplex_deform.bind_added_ownership:
+        if not had_ownership and s.bind_added_ownership:
             ownership.remove_ownership(obj)
-            obj.simplex_deform.bind_added_ownership = False
+            s.bind_added_ownership = False
         registry.forget(obj.name_full)
+        if not had_armature and s.bind_adopted_armature:
+            s.bind_adopted_armature = False
+            s.armature = None
         raise
     return summary
 
@@ -244,10 +249,13 @@ def unbind(obj):
         ownership.remove_ownership(obj)
         s.bind_added_ownership = False
     s.is_bound = False
+    registry.forget(obj.name_full)
+    if s.bind_adopted_armature:
+        s.bind_adopted_armature = False
+        s.armature = None
     s.status_faces = s.status_bones = 0
     s.bind_seconds = s.frame_ms = 0.0
     s.last_error = ""
-    registry.forget(obj.name_full)
 
 
 def disable_armature_modifiers(obj):
@@ -345,7 +353,8 @@ def segment(obj, progress=None):
     """Compute and store which bone owns each face (faces assigned by hand are kept)."""
     check_bindable(obj)
     s = obj.simplex_deform
-    adopt_modifier_armature(obj)
+    if adopt_modifier_armature(obj):
+        s.bind_adopted_armature = False  # the user's segmentation set it: unbind keeps it
     if s.armature is None:
         raise BindError("set an armature first")
     report = ownership.assign(obj, s.armature, s.ownership, s.delta, progress)
@@ -357,13 +366,16 @@ def segment(obj, progress=None):
 # ---- which meshes an armature drives --------------------------------------------------------
 
 def adopt_modifier_armature(obj):
-    """No armature set: take the one the mesh's Armature modifier uses (as imported), if any."""
+    """No armature set: take the one the mesh's Armature modifier uses (as imported), if any;
+    whether it did."""
     s = obj.simplex_deform
     if s.armature is None:
         found = next((m.object for m in obj.modifiers if m.type == "ARMATURE"
                       and m.object is not None and m.object.type == "ARMATURE"), None)
         if found is not None:
             s.armature = found
+            return True
+    return False
 
 
 def deforming_armature(obj):

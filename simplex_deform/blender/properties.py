@@ -52,6 +52,11 @@ def _rebind(self, context):
     _refresh(self, ("settings", "rig"))
 
 
+def _armature_changed(self, context):
+    self.bind_adopted_armature = False  # chosen now: unbind keeps it
+    _rebind(self, context)
+
+
 def _pins_changed(self, context):
     _refresh(self, ("mesh",))
 
@@ -88,7 +93,7 @@ class SIMPLEX_PG_hook(PropertyGroup):
 
 class SIMPLEX_PG_settings(PropertyGroup):
     armature: PointerProperty(
-        update=_rebind,
+        update=_armature_changed,
         name="Armature", type=bpy.types.Object, poll=_is_armature,
         description="The armature whose deform bones drive this mesh",
     )
@@ -232,6 +237,8 @@ class SIMPLEX_PG_settings(PropertyGroup):
     bake_path: StringProperty(name="Point Cache", subtype="FILE_PATH", default="",
                               options=_BLEND_RELATIVE)
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
+    # Bind took the armature from the mesh's Armature modifier: unbind leaves it unset again.
+    bind_adopted_armature: BoolProperty(default=False)
     pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind
 
 

@@ -233,3 +233,28 @@ def test_deform_bones_hanging_from_control_bones_keep_their_joint(empty_scene, e
     plain, controlled = results
     assert np.abs(plain - rest_positions(cyl)).max() > 0.5  # it bends
     assert np.abs(controlled - plain).max() < 1e-5
+
+
+def test_unbind_unsets_the_armature_bind_took_from_the_modifier(empty_scene):
+    """Bind takes the armature of the mesh's Armature modifier when none is set; unbind leaves
+    it unset again (nothing of the bind stays behind), an armature the user chose stays."""
+    obj, arm = import_rig("RiggedSimple")
+    assert obj.simplex_deform.armature is None
+    activate(obj)
+    assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+    assert obj.simplex_deform.armature == arm
+    assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
+    assert obj.simplex_deform.armature is None
+    assert bind(obj, arm) == {"FINISHED"}  # chosen by the user
+    assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
+    assert obj.simplex_deform.armature == arm
+
+
+def test_a_failed_bind_leaves_the_armature_unset(empty_scene):
+    obj, arm = import_rig("RiggedSimple")
+    for bone in arm.data.bones:
+        bone.use_deform = False  # bind fails: no deform bones
+    activate(obj)
+    with pytest.raises(RuntimeError, match="no deform bones"):
+        bpy.ops.simplex_deform.bind()
+    assert obj.simplex_deform.armature is None
