@@ -17,7 +17,8 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
 # checks they agree): the command line refuses a value outside instead of clamping it. An
 # IntProperty holds 32 bits (2**31 overflowed it with a traceback: the new-user check).
-RANGES = {"beta": (0.0, None), "joint_blend": (0.0, 0.5), "limb_blend": (0.0, 4.0),
+RANGES = {"beta": (0.0, None), "bone_follow": (0.0, None), "joint_blend": (0.0, 0.5),
+          "limb_blend": (0.0, 4.0),
           "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0),
           "solve_vertices": (0, 2**31 - 1)}
 
@@ -70,6 +71,9 @@ def parser():
     bind.add_argument("--energy", choices=["anchor", "beta"], help="energy (default: anchor)")
     bind.add_argument("--beta", type=in_range("beta"),
                       help="β for the beta energy, 0 or more (default 1)")
+    bind.add_argument("--bone-follow", type=in_range("bone_follow"),
+                      help="pull the skin away from the joints onto its bones, 0 or more "
+                           "(default 0 = off; 10-100 keep limb ends on their bones)")
     bind.add_argument("--pins", help="vertex group of pinned vertices")
     bind.add_argument("--pin-target", choices=["bone", "rest", "object"])
     bind.add_argument("--pin-object", help="object the pins follow (--pin-target object)")
@@ -89,8 +93,8 @@ def parser():
                            f"(default {DEFAULT_JOINT_BLEND:g}; 0 = the paper's hard boundaries)")
     bind.add_argument("--bend-stretch", type=in_range("bend_stretch"),
                       help="--band limb: the share of a bent limb's stretch the band takes, "
-                           f"0 to 1 (default {DEFAULT_BEND_STRETCH:g}; 1 lands limb ends on "
-                           "their bones)")
+                           f"0 to 1 (default {DEFAULT_BEND_STRETCH:g}; more lands limb ends "
+                           "nearer their bones)")
     bind.add_argument("--bend-volume", type=in_range("bend_volume"),
                       help="--band limb: the share of the volume the bend stretch takes that "
                            "the band gives back by widening the limb, 0 to 1 "
@@ -158,7 +162,8 @@ def _bind_settings(args):
     def upper(value):
         return value.upper() if value else None
 
-    return {"energy": upper(args.energy), "beta": args.beta, "pin_group": args.pins,
+    return {"energy": upper(args.energy), "beta": args.beta, "bone_follow": args.bone_follow,
+            "pin_group": args.pins,
             "pin_target": upper(args.pin_target), "bone_mode": upper(args.bone_mode),
             "twist": args.twist, "joint_blend": args.joint_blend,
             "band": upper(args.band), "limb_blend": args.limb_blend,

@@ -13,6 +13,7 @@ from simplex_deform import cli
     ("--beta", "-3", "0 or more"),
     ("--beta", "nan", "0 or more"),
     ("--beta", "inf", "0 or more"),
+    ("--bone-follow", "-1", "0 or more"),
     ("--solve-vertices", "-5", "0 to 2147483647"),
     ("--solve-vertices", "2147483648", "0 to 2147483647"),  # past Blender's 32-bit property
 ])

@@ -50,6 +50,9 @@ SD_VARIANTS = {  # name: core.deformer.bind options
     "SD limb band 3": {**_LIMB, "joint_blend": 3.0},
     "SD limb, no twist": {**_LIMB, "twist": False},
     "SD limb, β 10": {**_LIMB, "energy": "beta", "beta": 10.0},
+    # The defaults with Bone Follow (README, "Bone Follow").
+    "SD bone follow 10": {**_LIMB, "bone_follow": 10.0},
+    "SD bone follow 30": {**_LIMB, "bone_follow": 30.0},
     "SD paper": dict(energy="anchor", twist=False, joint_blend=0.0),
 }
 LBS, DQS, CS = "LBS", "DQS", "LBS + CS"
@@ -63,6 +66,9 @@ ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
 PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
+# Bone Follow's picture (README, Quality, "Bone Follow"): a creature, its pose, the view.
+FOLLOW_PICTURE = ("hexapod", "legs curled 30/60/90°", (-1.0, -0.3, -0.2))
+FOLLOW_METHODS = (LBS, DEFAULTS, "SD bone follow 10", "SD bone follow 30")
 RIGIFY = ("human", "wolf", "bird", "human, generated rig")  # bench/rigify_characters.py
 
 
@@ -492,6 +498,12 @@ def run_creature(name, out_dir, method_names, say):
         triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
                  path, direction=direction)
         say(f"picture: {path}")
+    if out_dir and name == FOLLOW_PICTURE[0] and set(FOLLOW_METHODS) <= set(method_names):
+        _, pose, direction = FOLLOW_PICTURE
+        path = os.path.join(out_dir, f"quality_bone_follow_{name}.png")
+        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
+                 path, direction=direction, methods=FOLLOW_METHODS)
+        say(f"picture: {path}")
     return rows
 
 
@@ -586,9 +598,9 @@ def _animated_rows(label, obj, arm, action_name, method_names, say, out_dir, cur
     return rows
 
 
-def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0)):
-    """LBS | LBS + Corrective Smooth | Simplex Deform with the bone band | Simplex Deform
-    (defaults), of one pose, Workbench."""
+def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0), methods=PICTURE_METHODS):
+    """Side by side, of one pose, Workbench: LBS | LBS + Corrective Smooth | Simplex Deform
+    with the bone band | Simplex Deform (defaults), or the given methods."""
     import bpy
 
     from ..blender import render
@@ -597,7 +609,7 @@ def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0)):
     render.workbench(scene, resolution=(360, 480))
     shown = _display_copy(case)
     parts = []
-    for k, method in enumerate(PICTURE_METHODS):
+    for k, method in enumerate(methods):
         pose()
         if method in BLENDER_METHODS:
             case.use_blender(method)

@@ -138,7 +138,8 @@ def bind_object(obj, progress=None, record_rest=False):
     dim = 3 if s.force_3d or not is_planar_xy(bound.mesh.vertices) else 2
     deformer = bind_decimated(
         bound.mesh.vertices, bound.mesh.polygons, owner, skeleton, decimate, s.solve_vertices,
-        energy=s.energy.lower(), beta=s.beta, pins=bound.pins, pin_drivers=bound.pin_drivers,
+        energy=s.energy.lower(), beta=s.beta, bone_follow=s.bone_follow,
+        pins=bound.pins, pin_drivers=bound.pin_drivers,
         external_drivers=len(bound.targets), twist=s.twist,
         **({"band": "bone", "blend_map": "joint", "joint_blend": s.joint_blend}
            if s.band == "BONE" else

@@ -160,7 +160,7 @@ class BindInputs:
     bone_table: list  # names the stored owners index
     rig: RigArrays | None
     armature: str | None
-    settings: tuple  # (energy, beta, bone_mode, twist, joint_blend, force_3d)
+    settings: tuple  # the SETTINGS values at bind (settings_of)
     pins: np.ndarray  # welded vertex indices
     pin_drivers: np.ndarray
     targets: list  # per external driver: ('REST', None) or ('OBJECT', object name)
@@ -169,8 +169,8 @@ class BindInputs:
     fingerprints: dict = field(default_factory=dict)  # part -> digest (registry.py)
 
 
-SETTINGS = ("energy", "beta", "bone_mode", "twist", "band", "joint_blend", "limb_blend",
-            "bend_stretch", "bend_volume", "solve_vertices", "force_3d")
+SETTINGS = ("energy", "beta", "bone_follow", "bone_mode", "twist", "band", "joint_blend",
+            "limb_blend", "bend_stretch", "bend_volume", "solve_vertices", "force_3d")
 
 
 def settings_of(obj):

@@ -34,6 +34,7 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         sub = col.column()
         sub.active = s.energy == "BETA"
         sub.prop(s, "beta")
+        col.prop(s, "bone_follow")
         col.prop(s, "bone_mode")
         col.prop(s, "twist")
         col.prop(s, "band")

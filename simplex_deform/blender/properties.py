@@ -111,6 +111,14 @@ class SIMPLEX_PG_settings(PropertyGroup):
         name="β", min=0.0, soft_max=100.0, default=1.0,
         description="Weight of the translation term (dimensionless, scaled by the mesh size)",
     )
+    bone_follow: FloatProperty(
+        update=_rebind,
+        name="Bone Follow", min=0.0, soft_max=100.0, default=0.0,
+        description="Pull the skin away from the joints onto its bones' placement "
+                    "(dimensionless, scaled by the mesh size; 0 = off): 10-100 keep hands, feet "
+                    "and bodies on their bones in strong bends, at the cost of creases inside "
+                    "tight bends of thin limbs",
+    )
     bone_mode: EnumProperty(
         update=_rebind,
         name="Bone Mode",
@@ -157,8 +165,8 @@ class SIMPLEX_PG_settings(PropertyGroup):
         subtype="FACTOR",
         description="Joint Band Limb Radius: how much of a bent limb's stretch the band takes "
                     "(inside of a bend shortened, outside lengthened) so that the limb's end "
-                    "lands on its bone: 1 lands it, 0 lets a wide band round the bend and carry "
-                    "the end off the bone",
+                    "lands nearer its bone: 0 lets a wide band round the bend and carry the end "
+                    "off the bone (Bone Follow holds it on)",
     )
     bend_volume: FloatProperty(
         update=_rebind,

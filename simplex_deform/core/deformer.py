@@ -123,6 +123,7 @@ def bind(
     *,
     energy="anchor",
     beta=1.0,
+    bone_follow=0.0,
     pins=None,
     pin_drivers=None,
     external_drivers=0,
@@ -146,7 +147,8 @@ def bind(
     polygons (fan-triangulated); owner (faces,) bone index per face, -1 = no bone (the face keeps
     its rest shape); skeleton a Skeleton or None (pins only). energy 'anchor' (one vertex per
     piece fixed to its bone) or 'beta' (translation term, dimensionless `beta` scaled by the
-    bounding-box diagonal squared). pins (p,) vertex indices with pin_drivers (p,):
+    bounding-box diagonal squared). bone_follow: the bone follow term's weight, dimensionless
+    and scaled like beta, 0 = off (follow_weights). pins (p,) vertex indices with pin_drivers (p,):
     PIN_FOLLOWS_BONE or an external driver index below `external_drivers`. dim 2 or 3 (None: 2
     for a mesh in a z-plane). solver: the factorisation backend (factor.py), 'auto' = the
     fastest installed. phi_dtype: 'float64', or 'float32' to halve Φ's memory traffic when the
@@ -164,7 +166,7 @@ def bind(
     t_start = time.perf_counter()
     report = BindReport()
     say = progress or (lambda fraction, text: None)
-    _check_options(energy, beta, path, phi_dtype)
+    _check_options(energy, beta, path, phi_dtype, bone_follow)
     settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), band=band,
                               blend_map=blend_map, bend_stretch=float(bend_stretch),
                               bend_volume=float(bend_volume), levels=levels)
@@ -187,8 +189,11 @@ def bind(
     constrained = _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta,
                                report)
     say(0.2, "assembly")
-    beta_eff = float(beta) / meshlib.bounding_diagonal(mesh.vertices) ** 2 \
-        if energy == "beta" else 0.0
+    length2 = meshlib.bounding_diagonal(mesh.vertices) ** 2
+    beta_eff = float(beta) / length2 if energy == "beta" else 0.0
+    if bone_follow > 0:
+        beta_eff = beta_eff + float(bone_follow) / length2 * follow_weights(
+            targets.drivers, len(mesh.triangles))
     system = assemble(build_simplices(mesh.vertices, mesh.triangles, mesh.dim, mesh.areas),
                       len(mesh.vertices), beta_eff)
     report.timings.assembly = time.perf_counter() - t0
@@ -214,7 +219,7 @@ def bind(
     return deformer
 
 
-def _check_options(energy, beta, path, phi_dtype):
+def _check_options(energy, beta, path, phi_dtype, bone_follow=0.0):
     if energy not in ENERGIES:
         raise InvalidInputError(f"energy must be one of {ENERGIES}, got {energy!r}")
     if path not in PATHS:
@@ -223,6 +228,8 @@ def _check_options(energy, beta, path, phi_dtype):
         raise InvalidInputError(f"phi_dtype must be 'float64' or 'float32', got {phi_dtype!r}")
     if not np.isfinite(beta) or beta < 0:
         raise InvalidInputError(f"beta must be a finite number >= 0, got {beta}")
+    if not np.isfinite(bone_follow) or bone_follow < 0:
+        raise InvalidInputError(f"bone_follow must be a finite number >= 0, got {bone_follow}")
 
 
 def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
@@ -694,6 +701,19 @@ class SimplexDeformer:
                 self.phi = None
         else:
             report.path = path
+
+
+def follow_weights(drivers, n_triangles):
+    """Per triangle the bone follow term's weight: (1 - depth)², depth the triangle's deepest
+    corner in a joint band, 1 - |2h - 1| (1 on the joint's plane, 0 at the band's edges and
+    outside every band). The term pulls each triangle's centroid onto its target map's
+    placement (the β energy's translation term, DESIGN.md §1.3), so the skin away from the
+    joints lands on its bones while the bands keep their shape (README, "Bone Follow")."""
+    used = drivers.step_joint >= 0
+    h = np.clip(drivers.step_h, 0.0, 1.0)
+    depth = np.where(used, 1.0 - np.abs(2.0 * h - 1.0), 0.0).max(axis=1, initial=0.0)
+    corner_depth = sp.csr_matrix(drivers.point_weights)[:CORNERS * n_triangles] @ depth
+    return (1.0 - corner_depth.reshape(-1, CORNERS).max(axis=1)) ** 2
 
 
 def _unseen_translations(point_weights, n_triangles, fixed_map, stride, beta):

@@ -14,7 +14,8 @@ Schur elimination is done in closed form: the optimal apex matches the target's 
 exactly, which leaves the in-plane part ||(V_e - F_e) R_i^-1||^2 with E_i = Q_i R_i the QR of
 the rest edge matrix [u1-u3, u2-u3] (tests/core/test_optimality.py solves the energy with explicit
 apex unknowns and gets the same answer). The 2D mode is the same operator on x and y only.
-K = G^T W G + beta H^T W H is the same for every coordinate and depends only on the rest mesh.
+K = G^T W G + beta H^T W H is the same for every coordinate and depends only on the rest mesh
+(beta may differ per triangle: the bone follow term, deformer.follow_weights).
 """
 
 from dataclasses import dataclass
@@ -65,15 +66,19 @@ def build_simplices(vertices, triangles, dim, areas=None):
 def _corner_blocks(s, beta):
     """Per triangle the (3, 3) block B_i[j, k] = A_i (sum_c G_i[c, j] G_i[c, k] + beta H_j H_k):
     G_i rows c < 2 hold R^-1[j, c] at corners j < 2 and -sum_j R^-1[j, c] at corner 2, H the
-    centroid (1/3 per corner). Symmetric exactly (each product is formed in one order)."""
+    centroid (1/3 per corner). beta: one weight, or one per triangle (the bone follow term,
+    deformer.follow_weights). Symmetric exactly (each product is formed in one order)."""
     coef = np.concatenate([s.edge_inverse, -s.edge_inverse.sum(axis=1, keepdims=True)], axis=1)
     # gram[i, j, k] = sum_c coef[i, j, c] coef[i, k, c], c = 0 then 1 (as einsum sums, 2x
     # faster on contiguous columns).
     c0, c1 = np.ascontiguousarray(coef[:, :, 0]), np.ascontiguousarray(coef[:, :, 1])
     gram = c0[:, :, None] * c0[:, None, :]
     gram += c1[:, :, None] * c1[:, None, :]
-    if beta > 0:
-        gram = gram + beta / CORNERS**2
+    beta = np.asarray(beta, dtype=float)
+    if beta.ndim:
+        gram += beta[:, None, None] / CORNERS**2
+    elif beta > 0:
+        gram += beta / CORNERS**2
     return s.areas[:, None, None] * gram
 
 
@@ -86,7 +91,7 @@ class ReducedSystem:
 
     matrix: sp.csr_matrix  # (n, n)
     to_rhs: sp.csr_matrix  # (n, 3 m)
-    beta: float = 0.0  # the translation term's weight (0: K and to_rhs see no translation)
+    beta: float = 0.0  # the translation term's largest weight (0: no translation term)
 
 
 def assemble(simplices, n_vertices, beta):
@@ -108,4 +113,5 @@ def assemble(simplices, n_vertices, beta):
          np.arange(0, CORNERS * CORNERS * m + 1, CORNERS)),
         shape=(n_vertices, s.n_points),
     )
-    return ReducedSystem(((k + k.T) * 0.5).tocsr(), to_rhs.tocsr(), float(beta))
+    largest = float(np.max(beta, initial=0.0))
+    return ReducedSystem(((k + k.T) * 0.5).tocsr(), to_rhs.tocsr(), largest)

@@ -258,3 +258,47 @@ def test_a_failed_bind_leaves_the_armature_unset(empty_scene):
     with pytest.raises(RuntimeError, match="no deform bones"):
         bpy.ops.simplex_deform.bind()
     assert obj.simplex_deform.armature is None
+
+
+def test_bone_follow_pulls_the_skin_onto_its_bones_and_survives_save_and_reload(
+        empty_scene, extension, tmp_path):
+    """The Bone Follow setting rebinds with the follow term (a translation weight per face,
+    deformer.follow_weights) and brings each bone's faces nearer the bone's own placement
+    (CesiumMan's walk, frame 12); it is kept in the file."""
+    obj, arm = import_rig("CesiumMan")
+    assert bind(obj, arm) == {"FINISHED"}
+    registry = _deform_module(extension)
+    rest = rest_positions(obj)
+    size = np.linalg.norm(np.ptp(rest, axis=0))
+    frame = 12
+    table = [b.name for b in obj.simplex_deform.bones]
+    owners = np.empty(len(obj.data.polygons), dtype=np.int32)
+    obj.data.attributes["simplex_bone"].data.foreach_get("value", owners)
+
+    def off_bones():
+        bpy.context.scene.frame_set(frame)
+        binding = registry.get(obj)
+        maps = blender_bone_maps(obj, arm, binding.bone_names)
+        m = maps[[binding.bone_names.index(table[o]) for o in owners]]
+        c_rest = _face_centroids(obj, rest)
+        expected = np.einsum("fij,fj->fi", m[:, :, :3], c_rest) + m[:, :, 3]
+        posed = evaluated_positions(obj)
+        return np.linalg.norm(_face_centroids(obj, posed) - expected, axis=1).mean() / size, \
+            posed
+
+    before, _ = off_bones()
+    first = registry.get(obj)
+    obj.simplex_deform.bone_follow = 30.0
+    bpy.context.view_layer.update()
+    assert registry.get(obj) is not first  # rebound
+    after, posed = off_bones()
+    assert after < 0.8 * before, (before, after)
+    path = str(tmp_path / "follow.blend")
+    name = obj.name
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects[name]
+    assert obj.simplex_deform.bone_follow == 30.0
+    bpy.context.scene.frame_set(1)
+    bpy.context.scene.frame_set(frame)
+    assert np.abs(evaluated_positions(obj) - posed).max() < 1e-6 * size

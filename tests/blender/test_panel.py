@@ -57,7 +57,7 @@ def test_panel_draws_every_setting_and_button(empty_scene, mode):
     fake = type("PanelSelf", (), {"layout": RecordingLayout(log)})()
     panel.draw(fake, bpy.context)
     shown = {name for kind, name in log if kind in ("prop", "prop_search")}
-    assert {"armature", "energy", "beta", "bone_mode", "twist", "band", "limb_blend",
+    assert {"armature", "energy", "beta", "bone_follow", "bone_mode", "twist", "band", "limb_blend",
             "bend_stretch", "bend_volume", "force_3d",
             "pin_group", "pin_target", "pin_object", "delta", "group", "object"} <= shown
     buttons = {name for kind, name in log if kind == "operator"}

@@ -161,6 +161,51 @@ def test_the_bend_stretch_lands_the_limb_end_on_its_bone(degrees, monkeypatch):
     assert off[1.0] < 0.1 * off[0.0], off  # 0.065 and 0.067 of it
 
 
+@pytest.mark.parametrize(("degrees", "follow"), [(90.0, 30.0), (135.0, 10.0)])
+def test_bone_follow_holds_the_limb_end_on_its_bone(degrees, follow):
+    """With the squeeze floor the band cannot take the whole bend stretch, and at 135° the
+    limb's end lands 14% of the tube's length off its bone. The bone follow term pulls the
+    faces away from the band's middle onto their maps' placement (deformer.follow_weights):
+    the end lands nearer, without a fold. (Measured: 90° 0.061 -> 0.023 at 30; 135° 0.289 ->
+    0.081 at 10, where 30 folds 2 edges and 100 folds 8: README, "Bone Follow".)"""
+    v, t = shapes.tube(rings=40, sides=16, radius=0.25, length=2.0)
+    sk = shapes.chain_skeleton(2, 2.0)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    transforms = joint_rotation(2, 1, X, degrees, sk.heads[1])
+    end = v[:, 2] > 1.8
+    placed = v[end] @ transforms[1, :, :3].T + transforms[1, :, 3]
+    off, folds = {}, {}
+    for weight in (0.0, follow):
+        x = bind(v, t, owner, sk, **DEFAULTS, bone_follow=weight).deform(transforms)
+        off[weight] = np.linalg.norm(x[end] - placed, axis=1).mean()
+        folds[weight] = metrics.fold_overs(v, x, t)
+    assert off[0.0] > 0.05, off
+    assert off[follow] < 0.5 * off[0.0], off
+    assert folds[follow] == 0, folds
+    with pytest.raises(InvalidInputError, match="bone_follow"):
+        bind(v, t, owner, sk, **DEFAULTS, bone_follow=-1.0)
+
+
+def test_bone_follow_holds_a_body_on_its_bones_at_a_branching_joint(quadruped):
+    """The chest's three children bend 90° at once: the bands cover the short chest, and the
+    parts the rig gives wholly to one bone sit 5.3% of the size off their bones; at 100, 2.7%
+    with no fold where LBS folds 75 edges."""
+    c, owner, ours = quadruped
+    transforms = shapes.pose_transforms(c.skeleton, c.names, POSES["branching joint 90°"])
+    lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
+    rigid = c.weights.max(axis=1) > 0.99
+    bone = np.argmax(c.weights[rigid], axis=1)
+    placed = np.einsum("kij,kj->ki", transforms[bone, :, :3], c.vertices[rigid]) + \
+        transforms[bone, :, 3]
+    followed = bind(c.vertices, c.triangles, owner, c.skeleton, **DEFAULTS, bone_follow=100.0)
+    off = {}
+    for name, d in (("defaults", ours), ("follow", followed)):
+        x = d.deform(transforms)
+        off[name] = np.linalg.norm(x[rigid] - placed, axis=1).mean()
+        assert _folds(c, x) <= 1 < _folds(c, lbs)
+    assert off["follow"] < 0.6 * off["defaults"], off
+
+
 @pytest.mark.parametrize("degrees", [60.0, 90.0])
 def test_the_bend_volume_gives_back_the_volume_the_stretch_takes(degrees):
     """The stretch shortens the band along the limb; the bend volume widens its cross-section

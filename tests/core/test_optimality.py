@@ -31,7 +31,8 @@ def _dense_problem(rest, tris, targets, beta_eff):
         coef = np.vstack([u_inv, -u_inv.sum(axis=0)])  # (4, 3)
         lin_rows = np.sqrt(area) * coef.T  # (3, 4): row c
         # beta term: the triangle centroid's displacement from the target's.
-        trans_row = np.sqrt(beta_eff * area) * np.array([1 / 3, 1 / 3, 1 / 3, 0.0])
+        beta_i = beta_eff[i] if np.ndim(beta_eff) else beta_eff  # one per face: bone follow
+        trans_row = np.sqrt(beta_i * area) * np.array([1 / 3, 1 / 3, 1 / 3, 0.0])
         for local in [*lin_rows, trans_row]:
             row = np.zeros(n + m)
             row[cols] = local
@@ -40,24 +41,38 @@ def _dense_problem(rest, tris, targets, beta_eff):
     return np.array(rows_j), np.array(rows_b)
 
 
-@pytest.mark.parametrize("mode", ["anchor", "beta", "pinned"])
+@pytest.mark.parametrize("mode", ["anchor", "beta", "pinned", "bone follow"])
 def test_result_is_the_dense_least_squares_minimiser(mode, rng):
     rest, tris = shapes.tube(rings=6, sides=6)
     skeleton = shapes.chain_skeleton(2)
     owner = shapes.nearest_bone_owner(rest, tris, skeleton)
     options = {"anchor": {}, "beta": {"energy": "beta", "beta": 2.0},
-               "pinned": {"pins": [3, 20], "energy": "beta", "beta": 0.5}}[mode]
+               "pinned": {"pins": [3, 20], "energy": "beta", "beta": 0.5},
+               "bone follow": {"bone_follow": 30.0}}[mode]
     deformer = bind(rest, tris, owner, skeleton, twist=True, joint_blend=0.3, **options)
     pose = joint_rotation(2, 1, (1, 0.3, 0), 80, (0, 0, 1))
     pose[1, :, :3] *= [1.1, 0.9, 1.05]
     pose[:, :, 3] += [0.2, 0.1, -0.3]
     x = deformer.deform(pose)
     beta_eff = options.get("beta", 0.0) / np.linalg.norm(np.ptp(rest, axis=0)) ** 2
+    if mode == "bone follow":
+        # The band depth's weight from its definition: 1 - max |2h - 1| over the corners'
+        # chains' steps, squared (deformer.follow_weights), rebuilt here per corner.
+        drivers = deformer.drivers
+        w = drivers.point_weights.toarray()[:3 * len(tris)]
+        depth = np.zeros(drivers.count)
+        for k in range(drivers.count):
+            steps = drivers.step_joint[k] >= 0
+            if steps.any():
+                depth[k] = max(1 - abs(2 * np.clip(h, 0, 1) - 1) for h in drivers.step_h[k][steps])
+        weight = (1 - (w @ depth).reshape(-1, 3).max(axis=1)) ** 2
+        assert 0 < weight.min() < 1 and weight.max() == 1.0  # bands and faces beyond them
+        beta_eff = 30.0 / np.linalg.norm(np.ptp(rest, axis=0)) ** 2 * weight
     jac, b = _dense_problem(rest, tris, deformer.target_points(pose), beta_eff)
     n = len(rest)
     fixed = deformer.fixed
     free = np.setdiff1d(np.arange(jac.shape[1]), fixed)
-    assert len(fixed) == (1 if mode == "anchor" else 2 if mode == "pinned" else 0)
+    assert len(fixed) == (2 if mode == "pinned" else 0 if mode == "beta" else 1)
     dense = np.zeros((jac.shape[1], 3))
     dense[fixed] = x[fixed]
     dense[free] = np.linalg.lstsq(jac[:, free], b - jac[:, fixed] @ x[fixed], rcond=None)[0]
