@@ -7,6 +7,7 @@ import math
 import os
 import sys
 
+from .core.deformer import FOLLOW_MAX
 from .core.errors import CommandError, SimplexDeformError
 from .core.proxy import DEFAULT_SOLVE_VERTICES
 from .core.targets import DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME, DEFAULT_JOINT_BLEND
@@ -17,7 +18,7 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 # Allowed ranges of the numeric settings, as the properties define them (properties.py; a test
 # checks they agree): the command line refuses a value outside instead of clamping it. An
 # IntProperty holds 32 bits (2**31 overflowed it with a traceback: the new-user check).
-RANGES = {"beta": (0.0, None), "bone_follow": (0.0, None), "joint_blend": (0.0, 0.5),
+RANGES = {"beta": (0.0, None), "bone_follow": (0.0, FOLLOW_MAX), "joint_blend": (0.0, 0.5),
           "limb_blend": (0.0, 4.0),
           "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0),
           "solve_vertices": (0, 2**31 - 1)}
@@ -72,8 +73,9 @@ def parser():
     bind.add_argument("--beta", type=in_range("beta"),
                       help="β for the beta energy, 0 or more (default 1)")
     bind.add_argument("--bone-follow", type=in_range("bone_follow"),
-                      help="pull the skin away from the joints onto its bones, 0 or more "
-                           "(default 0 = off; 10-100 keep limb ends on their bones)")
+                      help=f"pull the skin away from the joints onto its bones, 0 to "
+                           f"{FOLLOW_MAX:g} (default 0 = off; 10-30 keep limb ends nearer their "
+                           "bones)")
     bind.add_argument("--pins", help="vertex group of pinned vertices")
     bind.add_argument("--pin-target", choices=["bone", "rest", "object"])
     bind.add_argument("--pin-object", help="object the pins follow (--pin-target object)")

@@ -13,7 +13,8 @@ from simplex_deform import cli
     ("--beta", "-3", "0 or more"),
     ("--beta", "nan", "0 or more"),
     ("--beta", "inf", "0 or more"),
-    ("--bone-follow", "-1", "0 or more"),
+    ("--bone-follow", "-1", "0 to 1000"),
+    ("--bone-follow", "1e22", "0 to 1000"),  # a new user's value: the factorisation failed
     ("--solve-vertices", "-5", "0 to 2147483647"),
     ("--solve-vertices", "2147483648", "0 to 2147483647"),  # past Blender's 32-bit property
 ])

@@ -13,6 +13,7 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
+from ..core.deformer import FOLLOW_MAX
 from ..core.proxy import DEFAULT_SOLVE_VERTICES
 from ..core.targets import (
     DEFAULT_BEND_STRETCH,
@@ -113,10 +114,10 @@ class SIMPLEX_PG_settings(PropertyGroup):
     )
     bone_follow: FloatProperty(
         update=_rebind,
-        name="Bone Follow", min=0.0, soft_max=100.0, default=0.0,
+        name="Bone Follow", min=0.0, max=FOLLOW_MAX, soft_max=100.0, default=0.0,
         description="Pull the skin away from the joints onto its bones' placement "
-                    "(dimensionless, scaled by the mesh size; 0 = off): 10-100 keep hands, feet "
-                    "and bodies on their bones in strong bends, at the cost of creases inside "
+                    "(dimensionless, scaled by the mesh size; 0 = off): 10-30 keep hands, feet "
+                    "and bodies nearer their bones in strong bends, at the cost of creases inside "
                     "tight bends of thin limbs",
     )
     bone_mode: EnumProperty(

@@ -26,6 +26,9 @@ from .targets import TargetSettings, build_drivers, driver_transforms, stretch_a
 ENERGIES = ("anchor", "beta")
 PATHS = ("auto", "solve", "phi")
 PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
+# Bone Follow's largest weight: 100 already holds limb ends within 0.1-4.5% of their bones
+# (README, "Bone Follow"); far above, the system loses definiteness in double precision.
+FOLLOW_MAX = 1000.0
 NOT_FIXED = -2  # _constraints: the vertex is a free unknown
 PHI_MEMORY = 256 * 2**20  # bytes Φ may take (bind's phi_memory)
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
@@ -228,8 +231,8 @@ def _check_options(energy, beta, path, phi_dtype, bone_follow=0.0):
         raise InvalidInputError(f"phi_dtype must be 'float64' or 'float32', got {phi_dtype!r}")
     if not np.isfinite(beta) or beta < 0:
         raise InvalidInputError(f"beta must be a finite number >= 0, got {beta}")
-    if not np.isfinite(bone_follow) or bone_follow < 0:
-        raise InvalidInputError(f"bone_follow must be a finite number >= 0, got {bone_follow}")
+    if not np.isfinite(bone_follow) or not 0 <= bone_follow <= FOLLOW_MAX:
+        raise InvalidInputError(f"bone_follow must be in [0, {FOLLOW_MAX:g}], got {bone_follow}")
 
 
 def _rest_mesh(vertices, faces, owner, skeleton, dim, report):

@@ -9,7 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, SingularSystemError
 
 try:
     from cholespy import CholeskySolverD, MatrixType
@@ -17,6 +17,10 @@ except ImportError:  # optional: SuperLU is the fallback
     CholeskySolverD = None
 
 BACKENDS = ("auto", "cholespy", "superlu")
+# Round-off can make an SPD system lose definiteness: weights apart by some 20 orders of
+# magnitude (a new user's Bone Follow of 1e22 on CesiumMan).
+_NOT_SPD = ("the system cannot be factorised ({}): its weights are too far apart for double "
+            "precision; use a smaller β or Bone Follow")
 
 
 def available_backends():
@@ -40,18 +44,24 @@ class SparseFactor:
             # (measured at 150k vertices: 1.90 s with COO, 1.74 s with CSC).
             csc = sp.csc_matrix(matrix)
             csc.sum_duplicates()
-            self._chol = CholeskySolverD(
-                matrix.shape[0], csc.indptr.astype(np.int32), csc.indices.astype(np.int32),
-                csc.data.astype(np.float64), MatrixType.CSC,
-            )
+            try:
+                self._chol = CholeskySolverD(
+                    matrix.shape[0], csc.indptr.astype(np.int32), csc.indices.astype(np.int32),
+                    csc.data.astype(np.float64), MatrixType.CSC,
+                )
+            except ValueError as error:  # "Matrix is not positive definite!"
+                raise SingularSystemError(_NOT_SPD.format(error)) from error
             self.factor_nnz = None  # not exposed by cholespy
         else:
-            self._lu = splu(
-                sp.csc_matrix(matrix),
-                permc_spec="MMD_AT_PLUS_A",
-                diag_pivot_thresh=0.0,
-                options={"SymmetricMode": True},
-            )
+            try:
+                self._lu = splu(
+                    sp.csc_matrix(matrix),
+                    permc_spec="MMD_AT_PLUS_A",
+                    diag_pivot_thresh=0.0,
+                    options={"SymmetricMode": True},
+                )
+            except RuntimeError as error:  # "Factor is exactly singular"
+                raise SingularSystemError(_NOT_SPD.format(error)) from error
             self.factor_nnz = int(self._lu.nnz)  # L + U
 
     def solve(self, rhs):

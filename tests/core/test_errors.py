@@ -14,6 +14,7 @@ from simplex_deform.core.errors import (
     SingularSystemError,
     SingularTransformError,
 )
+from simplex_deform.core.factor import SparseFactor, available_backends
 from simplex_deform.core.skeleton import Skeleton, identity_transforms, object_motion, space_map
 
 from helpers import joint_rotation
@@ -116,3 +117,21 @@ def test_a_transform_scaled_to_zero_says_what_to_do():
         object_motion(np.eye(4), flat, np.eye(4))
     tiny = np.diag([1e-4, 1e-4, 1e-4, 1.0])  # small but not flat: fine
     assert np.allclose(space_map(tiny, np.eye(4)), np.diag([1e4, 1e4, 1e4, 1.0]))
+
+
+@pytest.mark.parametrize("backend", available_backends())
+def test_a_system_that_cannot_be_factorised_says_what_to_do(backend):
+    """A new user's Bone Follow of 1e22 made cholespy raise a bare ValueError ("Matrix is not
+    positive definite!") from inside an update handler; now it is a SimplexDeformError with
+    what to do, which the Blender layer reports (and Bone Follow is capped well below it)."""
+    import scipy.sparse as sp
+
+    not_definite = sp.csr_matrix(np.array([[1.0, 2.0], [2.0, 1.0]]))
+    singular = sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0]]))
+    with pytest.raises(SingularSystemError, match="smaller β or Bone Follow"):
+        SparseFactor(not_definite if backend == "cholespy" else singular, backend)
+    tube = shapes.tube(rings=6, sides=6)
+    skeleton = shapes.chain_skeleton(2)
+    owner = shapes.nearest_bone_owner(*tube, skeleton)
+    with pytest.raises(InvalidInputError, match="bone_follow must be in"):
+        bind(*tube, owner, skeleton, joint_blend=0.3, bone_follow=1e22)
