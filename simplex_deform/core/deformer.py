@@ -373,6 +373,20 @@ def _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta
     return constrained
 
 
+def piece_anchors(vertices, triangles, triangle_owner, piece, skeleton, pins):
+    """The anchors bind chooses with the anchored energy (one vertex per piece that is
+    neither rigid nor pinned; _piece_anchors), from the triangles and each vertex's connected
+    piece. core.proxy pins a decimated copy at these: the copy's own choice may fall
+    elsewhere (the procedural hand's palm, symmetric, put it on the other face), and a piece
+    turned about a different point lands elsewhere (the hand split to 45k, in a fist on a 15k
+    copy: 0.60% of its size off solving every vertex, 0.15% pinned at the mesh's own anchor)."""
+    mesh = RestMesh(vertices, triangles, np.arange(len(triangles)), triangle_owner, piece, 3)
+    pieces = _piece_roles(mesh, np.asarray(pins, np.int64))
+    if not pieces.free:
+        return np.zeros(0, np.int64)
+    return _piece_anchors(mesh, mesh.areas, pieces.free, skeleton)
+
+
 def _check_pins(pins, pin_drivers, n, external):
     if pins is None:
         pins = np.zeros(0, dtype=np.int64)

@@ -263,13 +263,23 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     if not mesh.large.any():
         return bind_as_it_is()
     keep = kept_vertices(n, tris, tri_owner, pins)
+    # The copy is pinned where the mesh would be anchored (deformer.piece_anchors): a piece
+    # turned about a different point lands elsewhere.
+    anchors = deformer.piece_anchors(rest, tris, tri_owner, mesh.piece, skeleton, pins) \
+        if options.get("energy", "anchor") == "anchor" else np.zeros(0, np.int64)
+    keep[anchors] = True
     if COPY_FACTOR * max(target, int(keep[in_large].sum())) > int(in_large.sum()):
         return bind_as_it_is()  # the boundaries alone would keep most of it: no gain
     say = progress or (lambda fraction, text: None)
     say(0.0, "decimating")
     copy = _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate)
-    if copy is None or not np.all(copy.exact[pins] >= 0):
+    held = np.concatenate([pins, anchors])
+    if copy is None or not np.all(copy.exact[held] >= 0):
         return bind_as_it_is()  # a piece or a pin did not survive the decimation
+    held_drivers = np.concatenate([
+        np.full(len(pins), deformer.PIN_FOLLOWS_BONE) if pin_drivers is None else
+        np.asarray(pin_drivers, np.int64).reshape(-1),
+        np.full(len(anchors), deformer.PIN_FOLLOWS_BONE)])
     say(0.2, "binding the decimated copy")
     # The embedding needs only the copy: it is found on a second thread while the copy is
     # bound (numpy and cKDTree run without the GIL): at 150k vertices the bind 3.0 -> 2.45 s.
@@ -279,7 +289,7 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
                                 copy.piece, copy.exact, copy.live,
                                 vertex_owners(n, tris, tri_owner), copy.owner)
         copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
-                                      pins=copy.exact[pins], pin_drivers=pin_drivers,
+                                      pins=copy.exact[held], pin_drivers=held_drivers,
                                       progress=lambda f, text: say(0.2 + 0.7 * f, text),
                                       path="solve", **options)
         say(0.9, "embedding")

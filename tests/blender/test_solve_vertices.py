@@ -183,3 +183,34 @@ def test_a_saved_file_solved_on_a_copy_plays_renders_and_binds_again(empty_scene
     code, _, err = run("render", path, "--frames", "30:30", "--out", tmp_path / "frames")
     assert code == 0, err
     assert (tmp_path / "frames" / "frame_0030.png").exists()
+
+
+def test_the_copy_is_anchored_where_the_mesh_is(empty_scene):
+    """The procedural hand's palm is symmetric: decimated, its copy chose its anchor on the
+    other face of the palm, and the fist, which turns the palm, landed the whole hand 0.60%
+    of its size off solving every vertex. The copy is now pinned at the mesh's own anchor
+    (core.deformer.piece_anchors): 0.15% (measured)."""
+    from simplex_deform.bench import quality_bench as qb
+    from simplex_deform.core import shapes
+
+    creature = shapes.hand()
+    obj, arm = qb.creature_objects(creature, "Hand")
+    bm = bmesh.new()
+    bm.from_mesh(obj.data)
+    bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=1, use_grid_fill=True)
+    bm.to_mesh(obj.data)
+    bm.free()
+    s = obj.simplex_deform
+    s.solve_vertices = 15000  # 45k vertices: three times that
+    assert bind(obj, arm) == {"FINISHED"}
+    assert abs(s.status_solve_vertices - 15000) < 500
+    qb.set_creature_pose(arm, creature, creature.poses["fist 90° ×3"])
+    on_copy = evaluated_positions(obj)
+    s.solve_vertices = 0
+    bpy.context.view_layer.update()
+    assert s.status_solve_vertices == 0 and s.last_error == ""
+    full = evaluated_positions(obj)
+    size = np.linalg.norm(np.ptp(rest_positions(obj), axis=0))
+    deviation = np.linalg.norm(on_copy - full, axis=1).max() / size
+    assert np.abs(full - rest_positions(obj)).max() > 0.1 * size  # the fist moves it
+    assert deviation < 0.003, deviation
