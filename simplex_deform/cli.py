@@ -37,7 +37,9 @@ def in_range(name, integer=False):
         except ValueError:
             kind = "a whole number" if integer else "a number"
             raise argparse.ArgumentTypeError(f"'{text}' is not {kind}") from None
-        if not (math.isfinite(value) and value >= low and (high is None or value <= high)):
+        if not math.isfinite(value):  # a new user's check: "inf is outside ..." read oddly
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number ({allowed})")
+        if not (value >= low and (high is None or value <= high)):
             raise argparse.ArgumentTypeError(f"{text} is outside the allowed range, {allowed}")
         return value
 

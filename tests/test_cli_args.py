@@ -11,8 +11,6 @@ from simplex_deform import cli
     ("--joint-blend", "-0.1", "0 to 0.5"),
     ("--limb-blend", "4.5", "0 to 4"),
     ("--beta", "-3", "0 or more"),
-    ("--beta", "nan", "0 or more"),
-    ("--beta", "inf", "0 or more"),
     ("--bone-follow", "-1", "0 to 1000"),
     ("--bone-follow", "1e22", "0 to 1000"),  # a new user's value: the factorisation failed
     ("--solve-vertices", "-5", "0 to 2147483647"),
@@ -26,6 +24,20 @@ def test_out_of_range_values_are_refused_with_the_range(capsys, option, value, a
     assert len(err) == 1, err
     assert err[0].startswith("simplex_deform: error:") and option in err[0]
     assert f"{value} is outside the allowed range, {allowed}" in err[0]
+
+
+@pytest.mark.parametrize(("option", "value", "allowed"), [
+    ("--beta", "nan", "0 or more"),
+    ("--beta", "inf", "0 or more"),
+    ("--bone-follow", "inf", "0 to 1000"),
+])
+def test_values_that_are_not_finite_are_refused_as_such(capsys, option, value, allowed):
+    """A new user's check: "inf is outside the allowed range, 0 or more" read oddly."""
+    with pytest.raises(SystemExit) as done:
+        cli.main(["bind", "rig.glb", "--out", "x.blend", option, value])
+    assert done.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{value} is not a finite number ({allowed})" in err[0], err
 
 
 def test_values_in_range_and_at_the_ends_are_taken():
