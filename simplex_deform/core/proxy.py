@@ -32,6 +32,13 @@ SMALL_PIECE = 1000  # a piece with fewer vertices is solved as it is
 # a 3.5 against 3.8 s bind (script).
 COPY_FACTOR = 3.0
 CANDIDATES = 4  # copy triangles tried per vertex for its closest point (closest_on)
+# The mesh around a pin that follows an object or its rest place, not its bone, is kept at
+# full resolution within this fraction of the mesh's size: such pins can hold the mesh
+# against the pose, and the strain they make is sampled too coarsely on the copy. A new
+# user's check: CesiumMan at 150k, its soles pinned at rest through its walk, 1.07% off
+# solving every vertex; 0.20% keeping 2% around them (1,957 vertices), 0.19% at 5%, but
+# 2.9% at 10% (17,898 kept of the copy's 20,000). Fox's paws so: 0.13 -> 0.18%.
+PIN_NEIGHBOURHOOD = 0.02
 
 
 MIXED = -2  # vertex_owners: a vertex whose faces have several owners
@@ -268,6 +275,11 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     anchors = deformer.piece_anchors(rest, tris, tri_owner, mesh.piece, skeleton, pins) \
         if options.get("energy", "anchor") == "anchor" else np.zeros(0, np.int64)
     keep[anchors] = True
+    if pin_drivers is not None and (np.asarray(pin_drivers) >= 0).any():
+        external = pins[np.asarray(pin_drivers).reshape(-1) >= 0]  # PIN_NEIGHBOURHOOD
+        size = float(np.linalg.norm(np.ptp(rest, axis=0)))
+        near = cKDTree(rest[external]).query(rest, distance_upper_bound=PIN_NEIGHBOURHOOD * size)
+        keep |= np.isfinite(near[0])
     if COPY_FACTOR * max(target, int(keep[in_large].sum())) > int(in_large.sum()):
         return bind_as_it_is()  # the boundaries alone would keep most of it: no gain
     say = progress or (lambda fraction, text: None)

@@ -214,3 +214,33 @@ def test_the_copy_is_anchored_where_the_mesh_is(empty_scene):
     deviation = np.linalg.norm(on_copy - full, axis=1).max() / size
     assert np.abs(full - rest_positions(obj)).max() > 0.1 * size  # the fist moves it
     assert deviation < 0.003, deviation
+
+
+def test_pins_held_at_rest_against_the_walk_keep_their_neighbourhood(empty_scene):
+    """A new user pinned CesiumMan's soles at rest (150k vertices) through its walk, which
+    carries the body away from them: the copy was 1.07% of the size off solving every vertex
+    near the soles. The mesh within 2% of the size of such pins is kept on the copy
+    (core.proxy.PIN_NEIGHBOURHOOD): 0.20% (measured)."""
+    obj, arm = _dense_cesium_man(levels=3)
+    rest = rest_positions(obj)
+    world = rest @ np.array(obj.matrix_world)[:3, :3].T + np.array(obj.matrix_world)[:3, 3]
+    low = np.nonzero(world[:, 2] < world[:, 2].min() + 0.02 * np.ptp(world[:, 2]))[0]
+    middle = np.median(world[low, 0])
+    soles = np.concatenate([side[np.argsort(world[side, 2])][:8] for side in
+                            (low[world[low, 0] <= middle], low[world[low, 0] > middle])])
+    group = obj.vertex_groups.new(name="soles")
+    group.add(soles.tolist(), 1.0, "REPLACE")
+    s = obj.simplex_deform
+    s.pin_group, s.pin_target = "soles", "REST"
+    assert bind(obj, arm) == {"FINISHED"}
+    assert s.status_solve_vertices > 0
+    frames = range(4, 60, 8)
+    on_copy = _frames(obj, frames)
+    s.solve_vertices = 0
+    bpy.context.scene.frame_set(2)
+    assert s.status_solve_vertices == 0 and s.last_error == ""
+    full = _frames(obj, frames)
+    size = np.linalg.norm(np.ptp(rest, axis=0))
+    assert np.abs(full[:, soles] - rest[soles]).max() < 1e-6 * size  # held at rest
+    deviation = np.linalg.norm(on_copy - full, axis=2).max() / size
+    assert deviation < 0.005, deviation
