@@ -662,7 +662,7 @@ class SimplexDeformer:
                     self._fixed_stretch.apply(coef, vectors)
             if len(self.free):
                 rhs = self._rhs_map @ blocks + self._rhs_stretch.apply(coef, vectors)
-                xy[self.free] = self.split.solve_free(rhs)
+                _scatter_free(xy, self.split.solve_free(rhs), self.fixed, self.free)
         if self.dim == 3:
             return xy
         return np.concatenate([xy, self.rest[:, 2:]], axis=1)
@@ -718,6 +718,23 @@ class SimplexDeformer:
                 self.phi = None
         else:
             report.path = path
+
+
+SCATTER_RUNS = 64  # up to this many fixed vertices, the free ones are copied in runs
+
+
+def _scatter_free(xy, values, fixed, free):
+    """xy[free] = values, free the sorted complement of the sorted `fixed`: with a few fixed
+    vertices (a piece's anchor, some pins) as the runs between them, slices instead of a
+    fancy index (37k vertices, one anchor: 0.46 -> 0.1 ms a frame)."""
+    if len(fixed) > SCATTER_RUNS:
+        xy[free] = values
+        return
+    start = src = 0
+    for stop in list(fixed) + [len(xy)]:
+        xy[start:stop] = values[src:src + stop - start]
+        src += stop - start
+        start = stop + 1
 
 
 def follow_weights(drivers, n_triangles):
