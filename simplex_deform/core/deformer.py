@@ -174,7 +174,7 @@ def bind(
                               blend_map=blend_map, bend_stretch=float(bend_stretch),
                               bend_volume=float(bend_volume), levels=levels)
     mesh = _rest_mesh(vertices, faces, owner, skeleton, dim, report)
-    pins, pin_drivers = _check_pins(pins, pin_drivers, len(mesh.vertices), external_drivers)
+    pins, pin_drivers = check_pins(pins, pin_drivers, len(mesh.vertices), external_drivers)
     if (mesh.owner < 0).all() and not (pin_drivers >= 0).any():
         raise OwnershipError(
             "no face is owned by a bone and no pin follows an object: run segmentation "
@@ -387,7 +387,9 @@ def piece_anchors(vertices, triangles, triangle_owner, piece, skeleton, pins):
     return _piece_anchors(mesh, mesh.areas, pieces.free, skeleton)
 
 
-def _check_pins(pins, pin_drivers, n, external):
+def check_pins(pins, pin_drivers, n, external):
+    """(pins, pin_drivers) as int64 arrays, checked (pin_drivers None: every pin follows its
+    bone)."""
     if pins is None:
         pins = np.zeros(0, dtype=np.int64)
     pins = np.asarray(pins).reshape(-1)
@@ -726,7 +728,7 @@ SCATTER_RUNS = 64  # up to this many fixed vertices, the free ones are copied in
 def _scatter_free(xy, values, fixed, free):
     """xy[free] = values, free the sorted complement of the sorted `fixed`: with a few fixed
     vertices (a piece's anchor, some pins) as the runs between them, slices instead of a
-    fancy index (37k vertices, one anchor: 0.46 -> 0.1 ms a frame)."""
+    fancy index (37k vertices, one anchor: 0.44 -> 0.03 ms a frame)."""
     if len(fixed) > SCATTER_RUNS:
         xy[free] = values
         return
@@ -746,7 +748,7 @@ def follow_weights(drivers, n_triangles):
     used = drivers.step_joint >= 0
     h = np.clip(drivers.step_h, 0.0, 1.0)
     depth = np.where(used, 1.0 - np.abs(2.0 * h - 1.0), 0.0).max(axis=1, initial=0.0)
-    corner_depth = sp.csr_matrix(drivers.point_weights)[:CORNERS * n_triangles] @ depth
+    corner_depth = drivers.point_weights[:CORNERS * n_triangles] @ depth
     return (1.0 - corner_depth.reshape(-1, CORNERS).max(axis=1)) ** 2
 
 

@@ -253,7 +253,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     it was made from (the Blender layer's Decimate modifier)."""
     rest = meshlib.as_vertices(vertices, "rest vertices")
     n = len(rest)
-    pins = np.zeros(0, np.int64) if pins is None else np.asarray(pins, np.int64)
+    pins, pin_drivers = deformer.check_pins(pins, pin_drivers, n,
+                                            options.get("external_drivers", 0))
 
     def bind_as_it_is():
         return deformer.bind(vertices, faces, owner, skeleton, pins=pins, pin_drivers=pin_drivers,
@@ -275,8 +276,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     anchors = deformer.piece_anchors(rest, tris, tri_owner, mesh.piece, skeleton, pins) \
         if options.get("energy", "anchor") == "anchor" else np.zeros(0, np.int64)
     keep[anchors] = True
-    if pin_drivers is not None and (np.asarray(pin_drivers) >= 0).any():
-        external = pins[np.asarray(pin_drivers).reshape(-1) >= 0]  # PIN_NEIGHBOURHOOD
+    external = pins[pin_drivers != deformer.PIN_FOLLOWS_BONE]  # PIN_NEIGHBOURHOOD
+    if len(external):
         size = float(np.linalg.norm(np.ptp(rest, axis=0)))
         near = cKDTree(rest[external]).query(rest, distance_upper_bound=PIN_NEIGHBOURHOOD * size)
         keep |= np.isfinite(near[0])
@@ -288,10 +289,7 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     held = np.concatenate([pins, anchors])
     if copy is None or not np.all(copy.exact[held] >= 0):
         return bind_as_it_is()  # a piece or a pin did not survive the decimation
-    held_drivers = np.concatenate([
-        np.full(len(pins), deformer.PIN_FOLLOWS_BONE) if pin_drivers is None else
-        np.asarray(pin_drivers, np.int64).reshape(-1),
-        np.full(len(anchors), deformer.PIN_FOLLOWS_BONE)])
+    held_drivers = np.concatenate([pin_drivers, np.full(len(anchors), deformer.PIN_FOLLOWS_BONE)])
     say(0.2, "binding the decimated copy")
     # The embedding needs only the copy: it is found on a second thread while the copy is
     # bound (numpy and cKDTree run without the GIL): at 150k vertices the bind 3.0 -> 2.45 s.
