@@ -154,3 +154,39 @@ def is_planar_xy(vertices, tolerance=1e-6):
     size = bounding_diagonal(vertices)
     z = vertices[:, 2]
     return bool(size > 0 and (z.max() - z.min()) <= tolerance * size)
+
+
+# A decimated copy's edges worth rotating (sliver_edges): measured on the procedural hand and
+# the held-out dense meshes (README, Solve Vertices).
+SLIVER_ANGLE = 120.0  # a triangle with a wider angle is a sliver
+SLIVER_MAX_FOLD = 10.0  # degrees between the two faces of an edge that may rotate
+
+
+def sliver_edges(vertices, triangles, corner_edge, label):
+    """The edges (ids from corner_edge (m, 3), the edge of each triangle's corners) worth
+    rotating toward better triangles: an edge of a sliver (an angle wider than SLIVER_ANGLE)
+    between two triangles of one label (one owner's region, label (m,)) whose normals lie
+    within SLIVER_MAX_FOLD of each other, so that the rotation keeps the surface and the
+    owners. Well shaped triangles are left as they are: rotating every edge inside a label
+    moved the procedural hand split flat (whose copy lies in its facets' planes) from 0.20% to
+    2.5% of its size off solving every vertex."""
+    p = np.asarray(vertices, np.float64)[triangles]
+    widest = np.full(len(triangles), np.inf)  # the cosine of each triangle's widest angle
+    for k in range(3):
+        u, v = p[:, (k + 1) % 3] - p[:, k], p[:, (k + 2) % 3] - p[:, k]
+        cosine = (u * v).sum(axis=1) / np.maximum(
+            np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
+        np.minimum(widest, cosine, out=widest)
+    sliver = widest < np.cos(np.radians(SLIVER_ANGLE))
+    corner_edge, label = np.asarray(corner_edge), np.asarray(label)
+    # The candidates' two triangles each, by one sort of their corners.
+    at = np.flatnonzero(np.isin(corner_edge, corner_edge[sliver]))
+    order = np.argsort(corner_edge.ravel()[at], kind="stable")
+    edge, face = corner_edge.ravel()[at][order], at[order] // 3
+    start = np.flatnonzero(np.r_[True, edge[1:] != edge[:-1]])
+    pair = start[np.diff(np.r_[start, len(edge)]) == 2]  # inside the surface
+    a, b = face[pair], face[pair + 1]
+    normal = triangle_normals(vertices, triangles)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    flat = (normal[a] * normal[b]).sum(axis=1) >= np.cos(np.radians(SLIVER_MAX_FOLD))
+    return edge[pair[(label[a] == label[b]) & flat]].astype(np.int64)

@@ -247,10 +247,12 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
                    pin_drivers=None, progress=None, **options):
     """deformer.bind, on a copy decimated to about `solve_vertices` vertices when the mesh has
     COPY_FACTOR times more and a large piece of it bends (module docstring); else
-    deformer.bind itself. decimate(parts, ratio) -> [(vertices, triangles, label)]: each
-    part (vertices, triangles, keep, label) decimated to about `ratio` of its triangles, its
-    `keep` vertices left where they are and each triangle's label (m,) that of the triangles
-    it was made from (the Blender layer's Decimate modifier)."""
+    deformer.bind itself. decimate(parts, ratio, tidy) -> [(vertices, triangles, label)]:
+    each part (vertices, triangles, keep, label) decimated to about `ratio` of its triangles,
+    its `keep` vertices left where they are and each triangle's label (m,) that of the
+    triangles it was made from; tidy: the copy's last pass, whose slivers the solve would see
+    (the Blender layer's Decimate modifier, then its edges rotated toward better triangles
+    inside each label)."""
     rest = meshlib.as_vertices(vertices, "rest vertices")
     n = len(rest)
     pins, pin_drivers = deformer.check_pins(pins, pin_drivers, n,
@@ -366,7 +368,7 @@ def _decimated_copy(rest, tris, tri_owner, mesh, target, keep, decimate):
     kept[source >= 0] = keep[source[source >= 0]]
     dec_v, dec_t, dec_label, dec_source, _ = _decimate_regions(
         vertices, part_tris, np.zeros(len(part_tris), np.int64), label.ravel(), kept,
-        min(1.0, target / max(n_large, 1)), decimate)
+        min(1.0, target / max(n_large, 1)), decimate, tidy=True)
     if not len(dec_t):
         return None
     dec_source = np.where(dec_source >= 0, source[np.maximum(dec_source, 0)], -1)
@@ -413,7 +415,7 @@ def _presplit(vertices, triangles, label, keep, target, decimate):
     used = np.count_nonzero(np.bincount(triangles.ravel(), minlength=len(vertices)))
     ratio = (target + int(hold.sum())) / used
     out_v, out_t, out_label, source, lost = _decimate_regions(
-        vertices, triangles, region, label, hold, ratio, decimate)
+        vertices, triangles, region, label, hold, ratio, decimate, tidy=False)
     if lost or not len(out_t):
         return None
     return out_v, out_t, out_label, source
@@ -451,7 +453,7 @@ def _regions(vertices, triangles, label, parts):
     return part[region]
 
 
-def _decimate_regions(vertices, triangles, region, label, keep, ratio, decimate):
+def _decimate_regions(vertices, triangles, region, label, keep, ratio, decimate, tidy):
     """Each region (region (m,) per triangle) decimated to about `ratio` of its triangles as
     its own part, then joined again at their kept vertices, which the decimation leaves where
     they were: (vertices, triangles, label per triangle, source, lost) of the result, label
@@ -477,7 +479,7 @@ def _decimate_regions(vertices, triangles, region, label, keep, ratio, decimate)
     copy_of = np.full(len(vertices), -1, np.int64)  # the output vertex of each kept input one
     out_vertices, out_triangles, out_label, out_source = [], [], [], []
     count = lost = 0
-    for r, (dec_v, dec_t, dec_label) in enumerate(decimate(parts, min(1.0, ratio))):
+    for r, (dec_v, dec_t, dec_label) in enumerate(decimate(parts, min(1.0, ratio), tidy)):
         dec_v, dec_t = np.asarray(dec_v, np.float64), np.asarray(dec_t, np.int64)
         used = used_of[r]
         kept = used[keep[used]]

@@ -244,3 +244,43 @@ def test_pins_held_at_rest_against_the_walk_keep_their_neighbourhood(empty_scene
     assert np.abs(full[:, soles] - rest[soles]).max() < 1e-6 * size  # held at rest
     deviation = np.linalg.norm(on_copy - full, axis=2).max() / size
     assert deviation < 0.005, deviation
+
+
+def test_slivers_left_by_the_collapse_are_rotated_away_inside_one_owner(extension):
+    """The copy's last pass rotates an edge of a sliver (a triangle with an angle wider than
+    core.mesh.SLIVER_ANGLE) toward better triangles, only between two faces of one label (one
+    owner's region) that lie nearly in one plane: a thin rhombus split along its long diagonal gets
+    its short one; split across two owners, folded across a crease, or already well shaped,
+    it is left as it is (rotating well shaped triangles too moved the procedural hand split
+    flat from 0.20% to 2.5% of its size off solving every vertex). The procedural hand
+    smoothed to 182k vertices went 4.3 -> 3.1% (README, Solve Vertices)."""
+    decimate = importlib.import_module(extension.__name__ + ".simplex_deform.blender.decimate")
+    pieces = {  # name: (the far corners' offsets across the long diagonal, labels)
+        "sliver": (((0.0, 0.1, 0.0), (0.0, -0.1, 0.0)), (0, 0)),
+        "two owners": (((0.0, 0.1, 0.0), (0.0, -0.1, 0.0)), (0, 1)),
+        "crease": (((0.0, 0.1, 0.06), (0.0, -0.1, 0.0)), (0, 0)),
+        "well shaped": (((0.0, 0.7, 0.0), (0.0, -0.7, 0.0)), (0, 0)),  # 110° at most
+    }
+    vertices, triangles, labels = [], [], []
+    for k, ((up, down), label) in enumerate(pieces.values()):
+        base = np.array([0.0, 0.0, 5.0 * k])
+        first = len(vertices)
+        vertices += [base + (-1.0, 0.0, 0.0), base + (1.0, 0.0, 0.0), base + up, base + down]
+        triangles += [(first, first + 1, first + 2), (first + 1, first, first + 3)]
+        labels += label
+    mesh = bpy.data.meshes.new("slivers")
+    mesh.from_pydata([tuple(v) for v in vertices], [], triangles)
+    mesh.attributes.new(decimate.LABEL, "INT", "FACE").data.foreach_set("value", labels)
+    tidied = decimate._beautified(mesh)
+    try:
+        co, tris, label = decimate._arrays(tidied)
+    finally:
+        bpy.data.meshes.remove(tidied)
+        bpy.data.meshes.remove(mesh)
+    assert np.allclose(co, vertices)  # no vertex moves
+    for k, (name, (_, piece_labels)) in enumerate(pieces.items()):
+        mine = np.all((tris >= 4 * k) & (tris < 4 * k + 4), axis=1)
+        assert mine.sum() == 2 and sorted(label[mine]) == sorted(piece_labels), name
+        shared = set(tris[mine][0]) & set(tris[mine][1])
+        long_diagonal = {4 * k, 4 * k + 1}
+        assert (shared != long_diagonal) == (name == "sliver"), name
