@@ -143,16 +143,23 @@ def groups(key, count):
 
 
 def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend_map="face",
-               centroids=None):
+               centroids=None, distance=None):
     """The surface band of every joint (module docstring). The samples are the faces' corners:
     point 3 f + k is corner k of face f (as targets.build_drivers numbers them). blend_map
     (see targets.TargetSettings): "face" gives every corner its face's mean h, "joint" each
     point its own h, "bone" its own h and a pivot on its owner's side (hf 0 or 1).
     centroids (faces, 3): the faces' centroids, if known. Each joint's work is on its own
     faces (grouped once by owner and head joint) and its surface distances stop past the
-    band (`dijkstra`'s limit)."""
+    band (`dijkstra`'s limit). distance: where the surface distances are measured instead of
+    along this mesh's edges, a function of the vertices returning one of (sources, limit)
+    (proxy.FinerSurface: a decimated copy's bands measured on the mesh it was made from)."""
     n = len(vertices)
     graph = surface_graph(vertices, triangles)
+    if distance is None:
+        def measure(sources, limit):
+            return dijkstra(graph, directed=True, indices=sources, min_only=True, limit=limit)
+    else:
+        measure = distance(vertices)
     component = None  # the graph's connected parts, when a limited distance needs them
     anc = ancestor_matrix(skeleton.parents)
     n_bones = len(skeleton.parents)
@@ -196,7 +203,7 @@ def limb_bands(vertices, triangles, owner, piece, skeleton, joints, scale, blend
         # Distances past `limit` do not matter: there |g ± shift| >= w, so a corner's h is
         # 0 or 1 either way, and a side reaching that far does not cap the band (below).
         limit = (1.0 + 1e-6) * (w / REACH + abs(shift))
-        dist = dijkstra(graph, directed=True, indices=boundary, min_only=True, limit=limit)
+        dist = measure(boundary, limit)
         # The half-width is at most either side's reach from the joint's plane (below): a
         # band does not run past the end of a limb (a foot beyond a short ankle, a tail tip).
         # It stays symmetric about that plane, so the bend sits where the bones' corner is (a

@@ -143,6 +143,7 @@ def bind(
     phi_memory=PHI_MEMORY,
     phi_dtype="float64",
     progress=None,
+    band_distance=None,
 ):
     """Bind a rest mesh to a skeleton; returns a SimplexDeformer.
 
@@ -160,11 +161,12 @@ def bind(
     joint_blend of the bone length, each point turning about the joint; or 'limb', joint_blend
     limb radii on the surface, one map per band face; bend_stretch, bend_volume: the limb band's
     stretch along a bent limb and the share of the volume it takes given back by widening the
-    limb). A connected piece whose faces all belong to one bone (and holds no pin) moves
-    exactly with that bone (DESIGN.md §1.5). The keyword defaults are the paper's method (no
-    twist spreading, hard boundaries); the extension's are targets.DEFAULT_TWIST,
-    DEFAULT_JOINT_BLEND, DEFAULT_BEND_STRETCH and DEFAULT_BEND_VOLUME with band="limb",
-    blend_map="face" (README, "Defaults and why").
+    limb; band_distance: where the limb band measures its surface distances, bands.limb_bands'
+    distance, None: along this mesh's edges). A connected piece whose faces all belong to one
+    bone (and holds no pin) moves exactly with that bone (DESIGN.md §1.5). The keyword
+    defaults are the paper's method (no twist spreading, hard boundaries); the extension's are
+    targets.DEFAULT_TWIST, DEFAULT_JOINT_BLEND, DEFAULT_BEND_STRETCH and DEFAULT_BEND_VOLUME
+    with band="limb", blend_map="face" (README, "Defaults and why").
     """
     t_start = time.perf_counter()
     report = BindReport()
@@ -186,7 +188,7 @@ def bind(
     anchors = _piece_anchors(mesh, mesh.areas, pieces.free, skeleton) \
         if energy == "anchor" and pieces.free else np.zeros(0, np.int64)
     targets = _target_points(mesh, skeleton, settings, pins[pin_drivers == PIN_FOLLOWS_BONE],
-                             anchors)
+                             anchors, band_distance)
     report.drivers = targets.drivers.count
     report.orphan_vertices = len(targets.orphans)
     constrained = _constraints(mesh, targets, pieces, anchors, pins, pin_drivers, energy, beta,
@@ -285,7 +287,7 @@ class TargetPoints:
     orphans: np.ndarray  # vertices no valid triangle touches
 
 
-def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
+def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=(), band_distance=None):
     """Target points, and which each vertex follows when constrained. A pin that follows its
     bone, and a piece's anchor, follow their owner's own map (never a joint band's blend)."""
     n, tris = len(mesh.vertices), mesh.triangles
@@ -318,7 +320,7 @@ def _target_points(mesh, skeleton, settings, bone_pins=(), anchors=()):
         points = np.concatenate([points, mesh.vertices[bone_pins]])
     drivers = build_drivers(skeleton, centroids, mesh.owner, settings, points, point_face,
                             piece=mesh.triangle_piece, corner_vertex=tris.ravel(),
-                            areas=area)
+                            areas=area, band_distance=band_distance)
     return TargetPoints(drivers, points, follow, orphans)
 
 

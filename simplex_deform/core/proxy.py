@@ -16,8 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
+from . import bands as bandlib
 from . import deformer
 from . import mesh as meshlib
 from .errors import InvalidInputError
@@ -303,7 +305,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
         copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
                                       pins=copy.exact[held], pin_drivers=held_drivers,
                                       progress=lambda f, text: say(0.2 + 0.7 * f, text),
-                                      path="solve", **options)
+                                      path="solve", band_distance=FinerSurface(rest, tris),
+                                      **options)
         say(0.9, "embedding")
         embedding = embedding.result()
     # The frame path is timed once the embedding's thread is done: timed beside it, Φ read
@@ -313,6 +316,28 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     say(1.0, "bound")
     return ProxyDeformer(copy_deformer, embedding, rest, tris, tri_face, mesh.rigid_bone(),
                          copy.owner)
+
+
+class FinerSurface:
+    """The copy's joint bands measured on the mesh it was made from (bands.limb_bands'
+    distance): the distances along the mesh's edges from the copy's boundary vertices (the
+    mesh's own: kept), read at each copy vertex's nearest mesh vertex. Measured along the
+    copy's own longer, irregular edges they were up to 7-15% of a band's half-width off
+    (the procedural hand), and its solve with them: RiggedFigure split to 131k vertices 0.38 ->
+    0.08% of its size off solving every vertex, the Fox's Run split to 74k 0.56 -> 0.45%
+    (README, Solve Vertices)."""
+
+    def __init__(self, vertices, triangles):
+        self.graph = bandlib.surface_graph(vertices, triangles)
+        self.tree = cKDTree(vertices)
+
+    def __call__(self, vertices):
+        nearest = self.tree.query(vertices)[1]
+
+        def measure(sources, limit):
+            return dijkstra(self.graph, directed=True, indices=nearest[sources], min_only=True,
+                            limit=limit)[nearest]
+        return measure
 
 
 class _Pieces:

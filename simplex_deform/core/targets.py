@@ -207,13 +207,14 @@ def _row_ranks(rows):
 
 
 def build_drivers(skeleton, centroids, owner, settings, points, point_face, piece=None,
-                  corner_vertex=None, areas=None):
+                  corner_vertex=None, areas=None, band_distance=None):
     """Drivers for faces (owner per face) and the weights of the given points (each belonging
     to face point_face[p]; the first 3 per face are its corners in face order, as the
     deformer builds them; further points, e.g. orphan vertices, follow their face's owner).
     piece (faces,) the connected piece of each face (None: one piece); corner_vertex
     (3 faces,) the mesh vertex of each corner and areas (faces,) the faces' areas, if known
-    (point_vertices, twist_shares)."""
+    (point_vertices, twist_shares); band_distance: where the limb bands measure their surface
+    distances (bands.limb_bands' distance; None: along this mesh's edges)."""
     owner = np.asarray(owner, dtype=np.int64)
     m = len(owner)
     piece = np.zeros(m, dtype=np.int64) if piece is None else np.asarray(piece, np.int64)
@@ -230,7 +231,7 @@ def build_drivers(skeleton, centroids, owner, settings, points, point_face, piec
     p_head = joints.head_joint[point_face]  # the joint (effective parent, owner) of each point
     twist = p_head >= 0 if settings.twist else np.zeros(len(points), bool)
     samples = _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t,
-                            centroids, corner_vertex)
+                            centroids, corner_vertex, band_distance)
     in_band = np.zeros(len(points), bool)
     in_band[samples.point] = True
     share, tail = twist_shares(skeleton, joints, owner, piece, settings, points, centroids,
@@ -315,7 +316,7 @@ def twist_shares(skeleton, joints, owner, piece, settings, points, centroids, ar
 
 
 def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, t, centroids,
-                  corner_vertex=None):
+                  corner_vertex=None, distance=None):
     if settings.joint_blend <= 0.0 or joints.count == 0:
         zero = np.zeros(joints.count)
         return bandlib.BandSamples(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
@@ -337,7 +338,7 @@ def _band_samples(skeleton, owner, piece, joints, settings, points, point_face, 
     rest = np.zeros((int(tris.max()) + 1, 3))
     rest[tris.ravel()] = points[:corners]
     return bandlib.limb_bands(rest, tris, owner, piece, skeleton, joints,
-                              settings.joint_blend, settings.blend_map, centroids)
+                              settings.joint_blend, settings.blend_map, centroids, distance)
 
 
 class _DriverTable:

@@ -153,3 +153,45 @@ def test_a_point_inside_a_long_triangle_is_held_by_it_beside_small_ones():
         weights = m.data[m.indptr[row]:m.indptr[row + 1]]
         assert set(cols[cols < len(cv)]) <= {0, 1, 2}
         assert weights.min() >= -1e-12 and weights.max() <= 1.0 + 1e-12
+
+
+def _twisted_tube(rings, sides, radius=0.25, length=2.0):
+    """A tube whose every ring is turned half a side from the last: no edge runs along it, so a
+    path along its edges zig-zags (a decimated copy's long, irregular edges)."""
+    v, t = shapes.tube(rings=rings, sides=sides, radius=radius, length=length)
+    ring = np.round(v[:, 2] / length * (rings - 1))
+    turn = np.where(np.arange(len(v)) < rings * sides, ring * np.pi / sides, 0.0)
+    x, y = v[:, 0].copy(), v[:, 1].copy()
+    v[:, 0], v[:, 1] = np.cos(turn) * x - np.sin(turn) * y, np.sin(turn) * x + np.cos(turn) * y
+    return v, t
+
+
+def _vertex_h(v, t, distance=None):
+    """Each vertex's blend parameter h at the tube's joint (bands.limb_bands, a corner's own)."""
+    from simplex_deform.core import bands
+
+    sk = shapes.chain_skeleton(2)
+    owner = shapes.nearest_bone_owner(v, t, sk)
+    piece = np.zeros(len(t), np.int64)
+    joints = bands.face_joints(sk.parents, owner, piece)
+    s = bands.limb_bands(v, t, owner, piece, sk, joints, 2.5, "joint", distance=distance)
+    h = (v[:, 2] > 1.0).astype(float)
+    h[t.ravel()[s.point]] = s.h
+    return h
+
+
+def test_a_copys_bands_are_measured_on_the_mesh_it_was_made_from():
+    """Along a coarse mesh's irregular edges the band's surface distances come out longer
+    than on the fine mesh, and its blend parameters off (RiggedFigure's copy: 0.38% of the
+    size off solving every vertex). Measured on the fine mesh (proxy.FinerSurface), each copy
+    vertex gets the fine mesh's h at its nearest vertex (RiggedFigure 0.08%)."""
+    from scipy.spatial import cKDTree
+
+    fine = shapes.tube(rings=161, sides=96)  # edges along the tube: distances along it exact
+    copy = _twisted_tube(41, 24)
+    near = cKDTree(fine[0]).query(copy[0])[1]
+    expected = _vertex_h(*fine)[near]
+    own = np.abs(_vertex_h(*copy) - expected)
+    measured = np.abs(_vertex_h(*copy, distance=proxy.FinerSurface(*fine)) - expected)
+    assert own.mean() > 0.015 and own.max() > 0.05  # the zig-zag's longer paths
+    assert measured.mean() < 0.25 * own.mean() and measured.max() < 0.03
