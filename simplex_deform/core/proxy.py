@@ -7,8 +7,10 @@ that copy, and each full-mesh vertex follows the copy's surface: its closest poi
 (barycentric in a copy triangle of the same connected piece) plus its offset from that point,
 held in the triangle's two edges and the interpolated vertex normal (an Embedding). Per frame
 that is one sparse product, exact for any rigid motion of the copy; the ownership boundaries,
-on which the joint bands depend (bands.py), are the full mesh's own. Small pieces (a joint
-ball, an eye) are not decimated: their vertices are the copy's.
+on which the joint bands depend (bands.py), are the full mesh's own, and the bands measure
+their surface distances on the full mesh (FinerSurface). The decimation's last pass rotates
+its slivers' edges (mesh.sliver_edges). Small pieces (a joint ball, an eye) are not
+decimated: their vertices are the copy's.
 """
 
 from concurrent.futures import ThreadPoolExecutor
