@@ -72,22 +72,21 @@ def _beautified(mesh):
     182k vertices, 7.6% of its 20k copy's area lay in triangles with an angle over 150°, and
     the copy was 4.3% of the size off solving every vertex; rotated, 4.5% and 3.1% (README,
     Solve Vertices)."""
-    edges = np.zeros(0, np.int64)
+    edges = np.zeros((0, 2), np.int64)
     if len(mesh.loops) == 3 * len(mesh.polygons):  # the collapse's output: triangles
         co = np.empty(3 * len(mesh.vertices), np.float64)
         mesh.vertices.foreach_get("co", co)
-        corner, corner_edge = (np.empty(len(mesh.loops), np.int32) for _ in range(2))
+        corner = np.empty(len(mesh.loops), np.int32)
         mesh.loops.foreach_get("vertex_index", corner)
-        mesh.loops.foreach_get("edge_index", corner_edge)
         label = np.empty(len(mesh.polygons), np.int32)
         mesh.attributes[LABEL].data.foreach_get("value", label)
-        edges = sliver_edges(co.reshape(-1, 3), corner.reshape(-1, 3),
-                             corner_edge.reshape(-1, 3), label)
+        edges = sliver_edges(co.reshape(-1, 3), corner.reshape(-1, 3), label)
     bm = bmesh.new()
     try:
         bm.from_mesh(mesh)
-        bm.edges.ensure_lookup_table()
-        rotatable = [bm.edges[i] for i in edges.tolist()]
+        verts = bm.verts
+        verts.ensure_lookup_table()
+        rotatable = [bm.edges.get((verts[i], verts[j])) for i, j in edges.tolist()]
         bmesh.ops.beautify_fill(bm, faces=bm.faces[:], edges=rotatable, method="AREA")
         out = bpy.data.meshes.new("simplex_decimate")
         bm.to_mesh(out)

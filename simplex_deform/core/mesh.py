@@ -156,20 +156,38 @@ def is_planar_xy(vertices, tolerance=1e-6):
     return bool(size > 0 and (z.max() - z.min()) <= tolerance * size)
 
 
+def edge_face_pairs(triangles):
+    """(e, 2) pairs of triangles sharing an edge (manifold interior edges only)."""
+    m = len(triangles)
+    edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    face = np.repeat(np.arange(m), 3)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, face = edges[order], face[order]
+    same = (edges[1:] == edges[:-1]).all(axis=1)
+    # Keep edges shared by exactly two faces.
+    start = np.nonzero(same)[0]
+    single = np.ones(len(start), bool)
+    if len(start) > 1:
+        single &= ~np.isin(start, start + 1) & ~np.isin(start + 1, start)
+    start = start[single]
+    return np.stack([face[start], face[start + 1]], axis=1)
+
+
 # A decimated copy's edges worth rotating (sliver_edges): measured on the procedural hand and
 # the held-out dense meshes (README, Solve Vertices).
 SLIVER_ANGLE = 120.0  # a triangle with a wider angle is a sliver
 SLIVER_MAX_FOLD = 10.0  # degrees between the two faces of an edge that may rotate
 
 
-def sliver_edges(vertices, triangles, corner_edge, label):
-    """The edges (ids from corner_edge (m, 3), the edge of each triangle's corners) worth
-    rotating toward better triangles: an edge of a sliver (an angle wider than SLIVER_ANGLE)
-    between two triangles of one label (one owner's region, label (m,)) whose normals lie
-    within SLIVER_MAX_FOLD of each other, so that the rotation keeps the surface and the
-    owners. Well shaped triangles are left as they are: rotating every edge inside a label
-    moved the procedural hand split flat (whose copy lies in its facets' planes) from 0.20% to
-    2.5% of its size off solving every vertex."""
+def sliver_edges(vertices, triangles, label):
+    """(k, 2) the vertices of the edges worth rotating toward better triangles: an edge of a
+    sliver (a triangle with an angle wider than SLIVER_ANGLE) between two triangles of one
+    label (one owner's region, label (m,)) whose normals lie within SLIVER_MAX_FOLD of each
+    other, so that the rotation keeps the surface and the owners. Well shaped triangles are
+    left as they are: rotating every edge inside a label moved the procedural hand split flat
+    (whose copy lies in its facets' planes) from 0.20% to 2.5% of its size off solving every
+    vertex."""
+    triangles, label = np.asarray(triangles), np.asarray(label)
     p = np.asarray(vertices, np.float64)[triangles]
     widest = np.full(len(triangles), np.inf)  # the cosine of each triangle's widest angle
     for k in range(3):
@@ -178,15 +196,11 @@ def sliver_edges(vertices, triangles, corner_edge, label):
             np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
         np.minimum(widest, cosine, out=widest)
     sliver = widest < np.cos(np.radians(SLIVER_ANGLE))
-    corner_edge, label = np.asarray(corner_edge), np.asarray(label)
-    # The candidates' two triangles each, by one sort of their corners.
-    at = np.flatnonzero(np.isin(corner_edge, corner_edge[sliver]))
-    order = np.argsort(corner_edge.ravel()[at], kind="stable")
-    edge, face = corner_edge.ravel()[at][order], at[order] // 3
-    start = np.flatnonzero(np.r_[True, edge[1:] != edge[:-1]])
-    pair = start[np.diff(np.r_[start, len(edge)]) == 2]  # inside the surface
-    a, b = face[pair], face[pair + 1]
+    a, b = edge_face_pairs(triangles).T
     normal = triangle_normals(vertices, triangles)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     flat = (normal[a] * normal[b]).sum(axis=1) >= np.cos(np.radians(SLIVER_MAX_FOLD))
-    return edge[pair[(label[a] == label[b]) & flat]].astype(np.int64)
+    take = (sliver[a] | sliver[b]) & (label[a] == label[b]) & flat
+    a, b = triangles[a[take]], triangles[b[take]]
+    shared = (a[:, :, None] == b[:, None, :]).any(axis=2)  # two of a's corners
+    return a[shared].reshape(-1, 2)

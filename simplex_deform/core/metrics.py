@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .mesh import triangle_normals
+from .mesh import edge_face_pairs, triangle_normals
 
 
 def volume(vertices, triangles):
@@ -37,23 +37,6 @@ def distortion(rest, deformed, triangles):
 def _frame_edges(v, triangles):
     u = v[triangles]
     return np.stack([u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]], axis=2)
-
-
-def edge_face_pairs(triangles):
-    """(e, 2) pairs of triangles sharing an edge (manifold interior edges only)."""
-    m = len(triangles)
-    edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    face = np.repeat(np.arange(m), 3)
-    order = np.lexsort((edges[:, 1], edges[:, 0]))
-    edges, face = edges[order], face[order]
-    same = (edges[1:] == edges[:-1]).all(axis=1)
-    # Keep edges shared by exactly two faces.
-    start = np.nonzero(same)[0]
-    single = np.ones(len(start), bool)
-    if len(start) > 1:
-        single &= ~np.isin(start, start + 1) & ~np.isin(start + 1, start)
-    start = start[single]
-    return np.stack([face[start], face[start + 1]], axis=1)
 
 
 def fold_overs(rest, deformed, triangles, threshold_degrees=90.0):
