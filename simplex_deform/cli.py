@@ -136,6 +136,9 @@ def parser():
                       help="deformation quality against the Armature modifier, with pictures")
     what.add_argument("--blender", action="store_true",
                       help="frame time against Blender's Armature modifier, and bind time")
+    what.add_argument("--least-distortion", action="store_true",
+                      help="the bench tube's bends: the least distortion with the rig's rigid "
+                           "vertices on their bones (nonlinear, slow)")
     what.add_argument("--core-case", default=None, help=argparse.SUPPRESS)
     bench.add_argument("--sizes", default=None,
                        help="comma-separated vertex counts (default 1k,10k,50k,100k,200k)")
@@ -267,6 +270,12 @@ def run_bench(args):
                 from .bench import quality_bench
 
                 quality_bench.main(data, out_dir=args.out, json_path=args.json, say=say)
+            elif args.least_distortion:
+                from .bench import least_distortion
+
+                rows = least_distortion.main(out_dir=args.out, say=say)
+                if args.json:
+                    _write_rows(args.json, rows)
             elif args.blender:
                 from .bench import blender_bench
 

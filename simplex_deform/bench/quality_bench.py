@@ -385,11 +385,17 @@ def set_pose(arm, bone, kind, degrees, segment_axis):
     pb = arm.pose.bones[bone]
     pb.rotation_mode = "QUATERNION"
     along = Vector(segment_axis).normalized()
-    side = along.orthogonal().normalized()
-    axis_arm = along if kind == "twist" else side
+    axis_arm = along if kind == "twist" else Vector(bend_axis(segment_axis))
     local = pb.bone.matrix_local.to_3x3().inverted() @ axis_arm
     pb.rotation_quaternion = Quaternion(local.normalized(), np.radians(degrees))
     bpy.context.view_layer.update()
+
+
+def bend_axis(segment_axis):
+    """The axis set_pose bends about: one perpendicular to the limb (mathutils' orthogonal)."""
+    from mathutils import Vector
+
+    return np.array(Vector(segment_axis).normalized().orthogonal().normalized())
 
 
 def creature_objects(creature, name):
@@ -601,6 +607,15 @@ def _animated_rows(label, obj, arm, action_name, method_names, say, out_dir, cur
 def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0), methods=PICTURE_METHODS):
     """Side by side, of one pose, Workbench: LBS | LBS + Corrective Smooth | Simplex Deform
     with the bone band | Simplex Deform (defaults), or the given methods."""
+    pose()
+    positions_picture(case, [m if m in BLENDER_METHODS else case.positions(m) for m in methods],
+                      path, direction)
+
+
+def positions_picture(case, shown_items, path, direction):
+    """Side by side, Workbench: each item either a Blender method (LBS, DQS, LBS + CS: the
+    case's objects as the current pose leaves them) or positions of the welded mesh; the
+    camera framed on the first."""
     import bpy
 
     from ..blender import render
@@ -609,16 +624,14 @@ def triptych(case, pose, path, direction=(-1.0, 0.0, 0.0), methods=PICTURE_METHO
     render.workbench(scene, resolution=(360, 480))
     shown = _display_copy(case)
     parts = []
-    for k, method in enumerate(methods):
-        pose()
-        if method in BLENDER_METHODS:
-            case.use_blender(method)
-            case.show(method)
+    for k, item in enumerate(shown_items):
+        if isinstance(item, str):
+            case.use_blender(item)
+            case.show(item)
             shown.hide_render = shown.hide_viewport = True
         else:
             case.show(None)
-            x = case.positions(method)
-            shown.data.vertices.foreach_set("co", x.astype(np.float32).ravel())
+            shown.data.vertices.foreach_set("co", np.asarray(item, np.float32).ravel())
             shown.data.update()
             shown.hide_render = shown.hide_viewport = False
         bpy.context.view_layer.update()

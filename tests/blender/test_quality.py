@@ -3,6 +3,7 @@ bend stretch) and the bone band against the Armature modifier (LBS, DQS) and LBS
 Smooth, on RiggedSimple (subdivided, owners from its weights) and the procedural quadruped, by the
 quality bench."""
 
+import numpy as np
 import pytest
 
 from blender_helpers import DATA
@@ -130,3 +131,32 @@ def test_a_human_built_from_blenders_metarig_bends_its_legs_without_folding(qual
     assert lbs["folds"] > 0 and ours["folds"] == 0
     assert ours["intersections"] < lbs["intersections"]
     assert ours["distortion"] < lbs["distortion"]
+
+
+def test_the_tubes_bends_ask_for_another_elbow_or_a_rig_that_does_not_cross(quality):
+    """bench --least-distortion (README, Quality): with the vertices the rig gives wholly to one
+    bone held on it, smooth-rotation iterations bend the bench tube 90° with less distortion
+    than LBS and the defaults, no fold-over and no crossing pair; at 135° the faces the rig
+    itself puts wholly on one bone already cross."""
+    from importlib import import_module
+
+    least = import_module(quality.__name__.rsplit(".", 1)[0] + ".least_distortion")
+    obj, arm, bone, _, along = quality.two_bone_tube()
+    case = quality.Case(obj, arm)
+    quality.set_pose(arm, bone, "bend", 90.0, along)
+    case.use_blender("LBS")
+    lbs = case.positions("LBS")
+    maps = quality._pose_maps(case.obj, case.arm, case.rig.names)
+    rigid, placed = least.rigid_placement(case.weights, maps, case.rest)
+    start = case.positions(quality.DEFAULTS)
+    start[rigid] = placed
+    x = least.least_distortion(case.rest, case.tris, start, rigid, smoothness=16.0,
+                               volume=least.metrics.volume(lbs, case.tris))
+    ours, theirs = quality.measure(case, x), quality.measure(case, lbs)
+    assert ours["folds"] == 0 and ours["intersections"] == 0 and ours["follow"] < 1e-6
+    assert ours["distortion"] < theirs["distortion"]  # 0.0365 against 0.0382
+    quality.set_pose(arm, bone, "bend", 135.0, along)
+    lbs = case.positions("LBS")
+    pairs = quality._overlapping_pairs(lbs, case.tris)
+    on_bones = rigid[case.tris].all(axis=1)
+    assert np.count_nonzero(on_bones[pairs[:, 0]] & on_bones[pairs[:, 1]]) > 0  # 36
