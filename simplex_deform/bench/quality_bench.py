@@ -483,6 +483,10 @@ CREATURES = {  # case: (build, the picture's pose and view direction, or None: n
     "arm": (shapes.arm, None),
     "hexapod": (shapes.hexapod, None),
     "U tube": (shapes.u_tube, None),
+    # A second held-out study (README, Quality), after the defaults were fixed.
+    "octopus": (shapes.octopus, None),
+    "biped": (shapes.biped, ("sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0))),
+    "long-necked bird": (shapes.long_necked_bird, None),
 }
 
 

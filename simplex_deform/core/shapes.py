@@ -365,6 +365,91 @@ def u_tube(rings=71, sides=32):
     return Creature(v, t, skeleton, ["low", "mid", "top"], distance_weights(v, skeleton), poses)
 
 
+def octopus(cell=0.021):
+    """A mantle with eight tentacles of four bones 0.3 long tapering from radius 0.09 by 0.8
+    per bone, curled, waved and one coiled 60° at each joint (its tip passes under the mantle
+    near the opposite tentacle's root: 1.2% of the size from it under LBS)."""
+    bones = [("mantle", None, (0, 0, 0.9), (0, 0, 1.6), (0.32, 0.22))]
+    curl, wave, coil = {}, {}, {}
+    for k in range(8):
+        out = np.array([np.cos(2 * np.pi * k / 8), np.sin(2 * np.pi * k / 8), 0.0])
+        across = tuple(np.cross(_Z, out).tolist())
+        head, radius, parent = np.array([0, 0, 0.9]) + 0.18 * out, 0.09, "mantle"
+        for s in range(4):
+            tail = head + 0.3 * out + np.array([0, 0, -0.12 if s == 0 else -0.02])
+            name = f"t{k}.{s}"
+            bones.append((name, parent, tuple(head), tuple(tail), (radius, 0.8 * radius)))
+            curl[name] = (across, 30.0)
+            wave[name] = (across, 40.0 if (k + s) % 2 else -30.0)
+            if k == 0:
+                coil[name] = (across, 60.0)
+            parent, head, radius = name, tail, 0.8 * radius
+    poses = {"curl 30° ×4": curl, "wave ±35°": wave, "one coiled 60° ×4": coil}
+    return capsule_creature(bones, poses, cell, blend=0.05, pad=0.3)
+
+
+def biped(cell=0.03):
+    """A stocky biped: thighs 0.45 long and 0.15 thick (3 radii) on a pelvis 0.15 long, shins,
+    feet, a spine, chest, neck and head, and arms; sitting, kicking, arms raised and bent."""
+    bones = [("pelvis", None, (0, 0, 1.0), (0, 0, 1.15), 0.2),
+             ("spine", "pelvis", (0, 0, 1.15), (0, 0, 1.45), 0.18),
+             ("chest", "spine", (0, 0, 1.45), (0, 0, 1.7), 0.2),
+             ("neck", "chest", (0, 0, 1.7), (0, 0, 1.85), 0.07),
+             ("head", "neck", (0, 0, 1.85), (0, 0, 2.1), 0.12)]
+    for s, x in (("L", 1.0), ("R", -1.0)):
+        bones += [(f"thigh.{s}", "pelvis", (0.12 * x, 0, 1.0), (0.14 * x, 0, 0.55), (0.15, 0.1)),
+                  (f"shin.{s}", f"thigh.{s}", (0.14 * x, 0, 0.55), (0.15 * x, 0, 0.12),
+                   (0.09, 0.06)),
+                  (f"foot.{s}", f"shin.{s}", (0.15 * x, 0, 0.12), (0.15 * x, -0.2, 0.04), 0.05),
+                  (f"upper_arm.{s}", "chest", (0.25 * x, 0, 1.65), (0.5 * x, 0, 1.45), 0.065),
+                  (f"forearm.{s}", f"upper_arm.{s}", (0.5 * x, 0, 1.45), (0.72 * x, 0, 1.25),
+                   0.05),
+                  (f"hand.{s}", f"forearm.{s}", (0.72 * x, 0, 1.25), (0.8 * x, 0, 1.17), 0.04)]
+    poses = {
+        "sit: hips 90°, knees 90°": {"thigh.L": (_X, -90.0), "thigh.R": (_X, -90.0),
+                                     "shin.L": (_X, 90.0), "shin.R": (_X, 90.0)},
+        "kick: hip 100°, knee 120°, spine 20°": {"thigh.L": (_X, -100.0),
+                                                 "shin.L": (_X, 120.0), "spine": (_X, 20.0)},
+        "arms: shoulders 70°, elbows 130°": {"upper_arm.L": (_Y, 70.0),
+                                             "upper_arm.R": (_Y, -70.0),
+                                             "forearm.L": (_X, -130.0),
+                                             "forearm.R": (_X, -130.0)},
+    }
+    return capsule_creature(bones, poses, cell, blend=0.04, pad=0.25)
+
+
+def long_necked_bird(cell=0.017):
+    """A body with a neck of six bones 0.15 long, a head, a tail of five bones and two legs of
+    thigh, shank and foot; the neck in an S and curled with the tail, and a crouch."""
+    bones = [("body", None, (0, -0.2, 1.0), (0, 0.25, 1.05), (0.2, 0.17))]
+    s_curve, curl, crouch = {}, {}, {}
+    parent, head = "body", np.array([0, 0.25, 1.05])
+    for k in range(6):
+        tail = head + np.array([0, 0.05, 0.14])
+        bones.append((f"neck{k}", parent, tuple(head), tuple(tail), 0.075 - 0.004 * k))
+        s_curve[f"neck{k}"] = (_X, 30.0 if k < 3 else -30.0)
+        curl[f"neck{k}"] = (_X, 20.0)
+        parent, head = f"neck{k}", tail
+    bones.append(("head", parent, tuple(head), tuple(head + [0, 0.18, 0.02]), 0.07))
+    parent, head = "body", np.array([0, -0.2, 1.0])
+    for k in range(5):
+        tail = head + np.array([0, -0.12, 0.03])
+        bones.append((f"tail{k}", parent, tuple(head), tuple(tail), 0.07 - 0.01 * k))
+        curl[f"tail{k}"] = (_X, 25.0)
+        parent, head = f"tail{k}", tail
+    for s, x in (("L", 1.0), ("R", -1.0)):
+        bones += [(f"thigh.{s}", "body", (0.1 * x, 0.0, 0.95), (0.12 * x, 0.1, 0.65), 0.07),
+                  (f"shank.{s}", f"thigh.{s}", (0.12 * x, 0.1, 0.65), (0.12 * x, -0.05, 0.25),
+                   0.035),
+                  (f"foot.{s}", f"shank.{s}", (0.12 * x, -0.05, 0.25), (0.12 * x, 0.1, 0.05),
+                   0.025)]
+        crouch.update({f"thigh.{s}": (_X, 50.0), f"shank.{s}": (_X, -90.0),
+                       f"foot.{s}": (_X, 70.0)})
+    poses = {"neck S ±30° ×6": s_curve, "neck and tail curled": curl,
+             "crouch: 50/-90/70°": crouch}
+    return capsule_creature(bones, poses, cell, blend=0.04, pad=0.25)
+
+
 def hand(cell=0.02):
     """A hand: a flat rounded-box palm (0.88 × 0.94 × 0.18) and five fingers of three bones,
     the thumb set at an angle, one closed skin (a smooth union, surface nets); the palm bone

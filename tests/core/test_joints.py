@@ -5,7 +5,7 @@ stretch) against linear blend skinning with the same weights (README, "Defaults 
 import numpy as np
 import pytest
 
-from simplex_deform.core import metrics, shapes
+from simplex_deform.core import mesh, metrics, shapes
 from simplex_deform.core.deformer import bind
 from simplex_deform.core.errors import InvalidInputError
 from simplex_deform.core.skeleton import Skeleton
@@ -72,13 +72,17 @@ def test_the_quadruped_is_one_closed_skin(quadruped):
 
 
 @pytest.mark.parametrize("build", ["finger", "hand", "snake", "thick_limb", "arm", "hexapod",
-                                   "u_tube"])
+                                   "u_tube", "octopus", "biped", "long_necked_bird"])
 def test_the_bench_creatures_are_closed_skins_with_sound_weights(build):
     """The quality bench's procedural rigs: one closed surface, each directed edge once (wound
-    outward: positive volume), weights summing to 1 with every bone inside the skin's box."""
+    outward: positive volume), no face of next to no area (surface nets at some cell sizes
+    leave two sheets in one cell where parts nearly touch, or a sliver that the distortion's
+    frame cannot invert), weights summing to 1 with every bone inside the skin's box."""
     c = getattr(shapes, build)()
     directed = c.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     assert len(np.unique(directed, axis=0)) == len(directed)
+    area = mesh.triangle_areas(c.vertices, c.triangles)
+    assert area.min() > 1e-5 * area.mean()
     assert 2 * len(metrics.edge_face_pairs(c.triangles)) == 3 * len(c.triangles)
     assert metrics.volume(c.vertices, c.triangles) > 0
     assert np.allclose(c.weights.sum(axis=1), 1.0) and (c.weights >= 0).all()
