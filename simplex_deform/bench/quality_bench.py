@@ -69,6 +69,12 @@ PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
 # Bone Follow's picture (README, Quality, "Bone Follow"): a creature, its pose, the view.
 FOLLOW_PICTURE = ("hexapod", "legs curled 30/60/90°", (-1.0, -0.3, -0.2))
 FOLLOW_METHODS = (LBS, DEFAULTS, "SD bone follow 10", "SD bone follow 30")
+# The stocky biped's second picture (README, Quality, "A second held-out study"): narrower
+# bands, bound for the picture only (not table rows).
+PICTURE_VARIANTS = {"SD limb band 1.5": {**_LIMB, "joint_blend": 1.5},
+                    "SD limb band 1": {**_LIMB, "joint_blend": 1.0}}
+BANDS_PICTURE = ("biped", "sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0))
+BANDS_METHODS = (LBS, DEFAULTS, "SD limb band 1.5", "SD limb band 1", "SD paper")
 RIGIFY = ("human", "wolf", "bird", "human, generated rig")  # bench/rigify_characters.py
 
 
@@ -233,8 +239,9 @@ class Case:
 
     def bind(self, name):
         if name not in self.deformers:
+            options = SD_VARIANTS[name] if name in SD_VARIANTS else PICTURE_VARIANTS[name]
             self.deformers[name] = deformer_module.bind(
-                self.rest, self.polygons, self.owner, self.rig.skeleton, **SD_VARIANTS[name])
+                self.rest, self.polygons, self.owner, self.rig.skeleton, **options)
         return self.deformers[name]
 
     def positions(self, method):
@@ -513,6 +520,12 @@ def run_creature(name, out_dir, method_names, say):
         path = os.path.join(out_dir, f"quality_bone_follow_{name}.png")
         triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
                  path, direction=direction, methods=FOLLOW_METHODS)
+        say(f"picture: {path}")
+    if out_dir and name == BANDS_PICTURE[0]:
+        _, pose, direction = BANDS_PICTURE
+        path = os.path.join(out_dir, f"quality_{name}_bands.png")
+        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
+                 path, direction=direction, methods=BANDS_METHODS)
         say(f"picture: {path}")
     return rows
 

@@ -389,8 +389,9 @@ def octopus(cell=0.021):
 
 
 def biped(cell=0.03):
-    """A stocky biped: thighs 0.45 long and 0.15 thick (3 radii) on a pelvis 0.15 long, shins,
-    feet, a spine, chest, neck and head, and arms; sitting, kicking, arms raised and bent."""
+    """A stocky biped: thighs 0.45 long (3 radii) of radius 0.15 at the hip tapering to 0.10, on
+    a pelvis 0.15 long, shins, feet, a spine, chest, neck and head, and arms; sitting,
+    kicking, arms raised and bent."""
     bones = [("pelvis", None, (0, 0, 1.0), (0, 0, 1.15), 0.2),
              ("spine", "pelvis", (0, 0, 1.15), (0, 0, 1.45), 0.18),
              ("chest", "spine", (0, 0, 1.45), (0, 0, 1.7), 0.2),
