@@ -15,7 +15,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
 from ..core import metrics
-from ..core.mesh import edge_face_pairs
+from ..core.mesh import edge_face_pairs, triangle_areas
 
 ANGLES = (90.0, 135.0)
 # (label, rotation smoothness, hold the volume at LBS's); smoothness in mean face areas.
@@ -28,9 +28,7 @@ def jacobian_operator(rest, triangles):
     """Sparse (2m, n) G with G @ x the columns of each face's Jacobian (m, 2, 3) in an
     orthonormal frame of its rest triangle (as metrics.distortion), the faces' rest areas, and
     those frames (m, 3, 2)."""
-    u = rest[triangles]
-    edges = np.stack([u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]], axis=2)
-    frame, upper = np.linalg.qr(edges)
+    frame, upper = np.linalg.qr(metrics._frame_edges(rest, triangles))
     inverse = np.linalg.inv(upper)  # J = E1 @ inverse, E1 the deformed edges
     m = len(triangles)
     rows, cols, vals = [], [], []
@@ -43,8 +41,7 @@ def jacobian_operator(rest, triangles):
             vals.append(coefficient)
     g = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(2 * m, len(rest)))
-    area = 0.5 * np.linalg.norm(np.cross(edges[:, :, 0], edges[:, :, 1]), axis=1)
-    return g, area, frame
+    return g, triangle_areas(rest, triangles), frame
 
 
 def _volume_gradient(x, triangles):
@@ -104,15 +101,6 @@ def least_distortion(rest, triangles, start, pinned, smoothness=0.0, volume=None
     return x
 
 
-def rigid_placement(weights, maps, rest, threshold=0.99):
-    """The vertices the rig gives wholly to one bone (weight > threshold) and where that bone
-    puts them (maps: (bones, 3, 4) rest-to-pose)."""
-    rigid = weights.max(axis=1) > threshold
-    bone = np.argmax(weights[rigid], axis=1)
-    placed = np.einsum("kij,kj->ki", maps[bone, :, :3], rest[rigid]) + maps[bone, :, 3]
-    return rigid, placed
-
-
 def cross_section(rest, x, bend_axis, height, thickness):
     """The tube's ring at rest height `height` (within `thickness`), posed: its extent along
     the bend axis and across it (within the ring's plane)."""
@@ -143,8 +131,7 @@ def main(out_dir="out", say=print):
         case.use_blender(qb.LBS)
         lbs = case.positions(qb.LBS)
         defaults = case.positions(qb.DEFAULTS)
-        maps = qb._pose_maps(case.obj, case.arm, case.rig.names)
-        rigid, placed = rigid_placement(case.weights, maps, case.rest)
+        rigid, placed = case.rigid_placement()
         # Crossing pairs of faces the rig puts wholly on one bone each, two different bones.
         on_one_bone = rigid[case.tris].all(axis=1)
         bone_of = np.argmax(case.weights, axis=1)[case.tris[:, 0]]

@@ -66,15 +66,20 @@ ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
 PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
-# Bone Follow's picture (README, Quality, "Bone Follow"): a creature, its pose, the view.
-FOLLOW_PICTURE = ("hexapod", "legs curled 30/60/90°", (-1.0, -0.3, -0.2))
-FOLLOW_METHODS = (LBS, DEFAULTS, "SD bone follow 10", "SD bone follow 30")
-# The stocky biped's second picture (README, Quality, "A second held-out study"): narrower
-# bands, bound for the picture only (not table rows).
+# Variants bound for pictures only (not table rows).
 PICTURE_VARIANTS = {"SD limb band 1.5": {**_LIMB, "joint_blend": 1.5},
                     "SD limb band 1": {**_LIMB, "joint_blend": 1.0}}
-BANDS_PICTURE = ("biped", "sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0))
-BANDS_METHODS = (LBS, DEFAULTS, "SD limb band 1.5", "SD limb band 1", "SD paper")
+# More pictures of a creature's pose, methods side by side: file name -> (creature, pose, view
+# direction, methods). Bone Follow's (README, Quality, "Bone Follow") and the stocky biped's
+# narrower bands (README, Quality, "A second held-out study").
+MORE_PICTURES = {
+    "quality_bone_follow_hexapod.png": ("hexapod", "legs curled 30/60/90°", (-1.0, -0.3, -0.2),
+                                        (LBS, DEFAULTS, "SD bone follow 10",
+                                         "SD bone follow 30")),
+    "quality_biped_bands.png": ("biped", "sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0),
+                                (LBS, DEFAULTS, "SD limb band 1.5", "SD limb band 1",
+                                 "SD paper")),
+}
 RIGIFY = ("human", "wolf", "bird", "human, generated rig")  # bench/rigify_characters.py
 
 
@@ -170,13 +175,19 @@ class Case:
     def follow_error(self, x):
         """How far the vertices the rig gives wholly to one bone (weight > 0.99) are from that
         bone's rigid placement, mean, in % of the mesh size: does the mesh follow the pose?"""
-        rigid = self.weights.max(axis=1) > 0.99
+        rigid, placed = self.rigid_placement()
         if not rigid.any():
             return float("nan")
+        return float(100 * np.linalg.norm(x[rigid] - placed, axis=1).mean() / self.size)
+
+    def rigid_placement(self):
+        """The vertices the rig gives wholly to one bone (weight > 0.99), and where that bone
+        puts them in the current pose."""
+        rigid = self.weights.max(axis=1) > 0.99
         maps = _pose_maps(self.obj, self.arm, self.rig.names)
         bone = np.argmax(self.weights[rigid], axis=1)
         placed = np.einsum("kij,kj->ki", maps[bone, :, :3], self.rest[rigid]) + maps[bone, :, 3]
-        return float(100 * np.linalg.norm(x[rigid] - placed, axis=1).mean() / self.size)
+        return rigid, placed
 
     def self_intersections(self, x):
         """Self-intersecting face pairs of positions x (DESIGN.md §3). Positions are snapped
@@ -515,18 +526,13 @@ def run_creature(name, out_dir, method_names, say):
         triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
                  path, direction=direction)
         say(f"picture: {path}")
-    if out_dir and name == FOLLOW_PICTURE[0] and set(FOLLOW_METHODS) <= set(method_names):
-        _, pose, direction = FOLLOW_PICTURE
-        path = os.path.join(out_dir, f"quality_bone_follow_{name}.png")
-        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
-                 path, direction=direction, methods=FOLLOW_METHODS)
-        say(f"picture: {path}")
-    if out_dir and name == BANDS_PICTURE[0]:
-        _, pose, direction = BANDS_PICTURE
-        path = os.path.join(out_dir, f"quality_{name}_bands.png")
-        triptych(case, lambda: set_creature_pose(arm, creature, creature.poses[pose]),
-                 path, direction=direction, methods=BANDS_METHODS)
-        say(f"picture: {path}")
+    for file_name, (shown, pose, direction, methods) in MORE_PICTURES.items():
+        # Drawn when the run measures the methods (or binds them for pictures only).
+        if out_dir and name == shown and set(methods) <= set(method_names) | set(PICTURE_VARIANTS):
+            path = os.path.join(out_dir, file_name)
+            triptych(case, lambda pose=pose: set_creature_pose(arm, creature, creature.poses[pose]),
+                     path, direction=direction, methods=methods)
+            say(f"picture: {path}")
     return rows
 
 

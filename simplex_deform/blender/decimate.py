@@ -74,13 +74,7 @@ def _beautified(mesh):
     Solve Vertices)."""
     edges = np.zeros((0, 2), np.int64)
     if len(mesh.loops) == 3 * len(mesh.polygons):  # the collapse's output: triangles
-        co = np.empty(3 * len(mesh.vertices), np.float64)
-        mesh.vertices.foreach_get("co", co)
-        corner = np.empty(len(mesh.loops), np.int32)
-        mesh.loops.foreach_get("vertex_index", corner)
-        label = np.empty(len(mesh.polygons), np.int32)
-        mesh.attributes[LABEL].data.foreach_get("value", label)
-        edges = sliver_edges(co.reshape(-1, 3), corner.reshape(-1, 3), label)
+        edges = sliver_edges(*_arrays(mesh))
     bm = bmesh.new()
     try:
         bm.from_mesh(mesh)

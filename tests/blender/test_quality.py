@@ -140,18 +140,19 @@ def test_the_tubes_bends_ask_for_another_elbow_or_a_rig_that_does_not_cross(qual
     itself puts wholly on one bone already cross."""
     from importlib import import_module
 
-    least = import_module(quality.__name__.rsplit(".", 1)[0] + ".least_distortion")
+    package = quality.__name__.rsplit(".", 2)[0]  # ...simplex_deform
+    least = import_module(package + ".bench.least_distortion")
+    metrics = import_module(package + ".core.metrics")
     obj, arm, bone, _, along = quality.two_bone_tube()
     case = quality.Case(obj, arm)
     quality.set_pose(arm, bone, "bend", 90.0, along)
     case.use_blender("LBS")
     lbs = case.positions("LBS")
-    maps = quality._pose_maps(case.obj, case.arm, case.rig.names)
-    rigid, placed = least.rigid_placement(case.weights, maps, case.rest)
+    rigid, placed = case.rigid_placement()
     start = case.positions(quality.DEFAULTS)
     start[rigid] = placed
     x = least.least_distortion(case.rest, case.tris, start, rigid, smoothness=16.0,
-                               volume=least.metrics.volume(lbs, case.tris))
+                               volume=metrics.volume(lbs, case.tris))
     ours, theirs = quality.measure(case, x), quality.measure(case, lbs)
     assert ours["folds"] == 0 and ours["intersections"] == 0 and ours["follow"] < 1e-6
     assert ours["distortion"] < theirs["distortion"]  # 0.0365 against 0.0382
