@@ -7,8 +7,9 @@ import math
 import os
 import sys
 
-from .core.deformer import FOLLOW_MAX
+from .core.deformer import FOLLOW_MAX, JOINT_FOLLOW_MAX
 from .core.errors import CommandError, SimplexDeformError
+from .core.joint_follow import DEFAULT_JOINT_FOLLOW
 from .core.proxy import DEFAULT_SOLVE_VERTICES
 from .core.targets import DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME, DEFAULT_JOINT_BLEND
 
@@ -21,6 +22,7 @@ DEFAULT_DATA = "tests/data"  # the rigs, relative to the working directory (a ch
 RANGES = {"beta": (0.0, None), "bone_follow": (0.0, FOLLOW_MAX), "joint_blend": (0.0, 0.5),
           "limb_blend": (0.0, 4.0),
           "bend_stretch": (0.0, 1.0), "bend_volume": (0.0, 1.0),
+          "joint_follow": (0.0, JOINT_FOLLOW_MAX),
           "solve_vertices": (0, 2**31 - 1)}
 
 
@@ -103,6 +105,10 @@ def parser():
                       help="--band limb: the share of the volume the bend stretch takes that "
                            "the band gives back by widening the limb, 0 to 1 "
                            f"(default {DEFAULT_BEND_VOLUME:g}; 1 keeps it all)")
+    bind.add_argument("--joint-follow", type=in_range("joint_follow"),
+                      help="--band limb: pull each joint's cross-section toward where the rig's "
+                           f"bent limb passes, 0 to {JOINT_FOLLOW_MAX:g} "
+                           f"(default {DEFAULT_JOINT_FOLLOW:g}; 0 = off)")
     bind.add_argument("--solve-vertices", type=in_range("solve_vertices", integer=True),
                       help="solve a mesh with at least three times this many vertices on a copy "
                            "decimated to about this many, 0 or more (default "
@@ -175,7 +181,8 @@ def _bind_settings(args):
             "twist": args.twist, "joint_blend": args.joint_blend,
             "band": upper(args.band), "limb_blend": args.limb_blend,
             "bend_stretch": args.bend_stretch, "bend_volume": args.bend_volume,
-            "solve_vertices": args.solve_vertices, "ownership": upper(args.ownership)}
+            "joint_follow": args.joint_follow, "solve_vertices": args.solve_vertices,
+            "ownership": upper(args.ownership)}
 
 
 def run(args, say=None):

@@ -152,7 +152,8 @@ def binding_mb(core_bindings):
     return {"binding_mb": arrays / 2**20 + factor, "phi_mb": phi / 2**20, "factor_mb": factor}
 
 
-SETTINGS = {"defaults": {}, "every vertex": {"solve_vertices": 0}, "bone band": {"band": "BONE"},
+SETTINGS = {"defaults": {}, "no joint follow": {"joint_follow": 0.0},
+            "every vertex": {"solve_vertices": 0}, "bone band": {"band": "BONE"},
             "plain": {"twist": False, "joint_blend": 0.0, "limb_blend": 0.0}}
 # The defaults on a decimated copy (Solve Vertices) against every vertex solved: the largest
 # distance of a vertex on any timed frame, in % of the mesh's size (the bound: 0.5%).

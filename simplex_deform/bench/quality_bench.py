@@ -24,6 +24,7 @@ import numpy as np
 from ..core import deformer as deformer_module
 from ..core import metrics, shapes
 from ..core import skeleton as skel
+from ..core.joint_follow import DEFAULT_JOINT_FOLLOW
 from ..core.mesh import triangulate_polygons
 from ..core.ownership import owners_from_weights
 from ..core.targets import DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME, DEFAULT_JOINT_BLEND
@@ -32,12 +33,14 @@ DEFAULTS = "SD defaults"
 BONE_BAND = "SD bone band"
 _LIMB = dict(energy="anchor", twist=True, joint_blend=DEFAULT_JOINT_BLEND,
              bend_stretch=DEFAULT_BEND_STRETCH, bend_volume=DEFAULT_BEND_VOLUME, band="limb",
-             blend_map="face")
+             blend_map="face", joint_follow=DEFAULT_JOINT_FOLLOW)
 SD_VARIANTS = {  # name: core.deformer.bind options
     # The extension's defaults: anchored, twist spreading, Joint Band Limb Radius: 2.5 radii,
     # 0.8 of the bend stretch, three quarters of the volume it takes given back (bend
-    # volume 0.75).
+    # volume 0.75), Joint Follow 0.3.
     DEFAULTS: _LIMB,
+    "SD limb, no joint follow": {**_LIMB, "joint_follow": 0.0},
+    "SD joint follow 1": {**_LIMB, "joint_follow": 1.0},
     # Joint Band Bone Length (the earlier default): 0.5 bone lengths, each point turning
     # about the joint.
     BONE_BAND: dict(energy="anchor", twist=True, joint_blend=0.5, band="bone",
@@ -66,19 +69,16 @@ ROBOT_HANDS = ("Hand.L", "Hand.R")
 ROBOT_ACTION = "ThumbsUp"
 FRAME_STEP = 5
 PICTURE_METHODS = (LBS, CS, BONE_BAND, DEFAULTS)
-# Variants bound for pictures only (not table rows).
-PICTURE_VARIANTS = {"SD limb band 1.5": {**_LIMB, "joint_blend": 1.5},
-                    "SD limb band 1": {**_LIMB, "joint_blend": 1.0}}
 # More pictures of a creature's pose, methods side by side: file name -> (creature, pose, view
-# direction, methods). Bone Follow's (README, Quality, "Bone Follow") and the stocky biped's
-# narrower bands (README, Quality, "A second held-out study").
+# direction, methods). Bone Follow's (README, Quality, "Bone Follow") and the stocky biped
+# with and without Joint Follow (README, Quality, "Joint Follow").
 MORE_PICTURES = {
     "quality_bone_follow_hexapod.png": ("hexapod", "legs curled 30/60/90°", (-1.0, -0.3, -0.2),
                                         (LBS, DEFAULTS, "SD bone follow 10",
                                          "SD bone follow 30")),
-    "quality_biped_bands.png": ("biped", "sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0),
-                                (LBS, DEFAULTS, "SD limb band 1.5", "SD limb band 1",
-                                 "SD paper")),
+    "quality_biped_joint_follow.png": ("biped", "sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0),
+                                       (LBS, "SD limb, no joint follow", DEFAULTS,
+                                        "SD joint follow 1")),
 }
 RIGIFY = ("human", "wolf", "bird", "human, generated rig")  # bench/rigify_characters.py
 
@@ -250,9 +250,8 @@ class Case:
 
     def bind(self, name):
         if name not in self.deformers:
-            options = SD_VARIANTS[name] if name in SD_VARIANTS else PICTURE_VARIANTS[name]
             self.deformers[name] = deformer_module.bind(
-                self.rest, self.polygons, self.owner, self.rig.skeleton, **options)
+                self.rest, self.polygons, self.owner, self.rig.skeleton, **SD_VARIANTS[name])
         return self.deformers[name]
 
     def positions(self, method):
@@ -527,8 +526,8 @@ def run_creature(name, out_dir, method_names, say):
                  path, direction=direction)
         say(f"picture: {path}")
     for file_name, (shown, pose, direction, methods) in MORE_PICTURES.items():
-        # Drawn when the run measures the methods (or binds them for pictures only).
-        if out_dir and name == shown and set(methods) <= set(method_names) | set(PICTURE_VARIANTS):
+        # Drawn when the run measures the methods.
+        if out_dir and name == shown and set(methods) <= set(method_names):
             path = os.path.join(out_dir, file_name)
             triptych(case, lambda pose=pose: set_creature_pose(arm, creature, creature.poses[pose]),
                      path, direction=direction, methods=methods)

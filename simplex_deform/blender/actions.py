@@ -144,7 +144,8 @@ def bind_object(obj, progress=None, record_rest=False):
         **({"band": "bone", "blend_map": "joint", "joint_blend": s.joint_blend}
            if s.band == "BONE" else
            {"band": "limb", "blend_map": "face", "joint_blend": s.limb_blend,
-            "bend_stretch": s.bend_stretch, "bend_volume": s.bend_volume}),
+            "bend_stretch": s.bend_stretch, "bend_volume": s.bend_volume,
+            "joint_follow": s.joint_follow}),
         dim=dim, phi_dtype="float32",  # the output attribute is float32 (DESIGN.md §2)
         progress=lambda f, text: say(0.35 + 0.6 * f, text),
     )

@@ -170,7 +170,8 @@ class BindInputs:
 
 
 SETTINGS = ("energy", "beta", "bone_follow", "bone_mode", "twist", "band", "joint_blend",
-            "limb_blend", "bend_stretch", "bend_volume", "solve_vertices", "force_3d")
+            "limb_blend", "bend_stretch", "bend_volume", "joint_follow", "solve_vertices",
+            "force_3d")
 
 
 def settings_of(obj):

@@ -42,6 +42,9 @@ class SIMPLEX_PT_deform(bpy.types.Panel):
         if s.band == "LIMB":
             col.prop(s, "bend_stretch")
             col.prop(s, "bend_volume")
+            sub = col.column()
+            sub.active = s.bone_follow == 0  # Bone Follow turns it off
+            sub.prop(s, "joint_follow")
         col.prop(s, "solve_vertices")
         col.prop(s, "force_3d")
         col = layout.column(heading="Pins")

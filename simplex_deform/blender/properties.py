@@ -13,7 +13,8 @@ from bpy.props import (
 )
 from bpy.types import PropertyGroup
 
-from ..core.deformer import FOLLOW_MAX
+from ..core.deformer import FOLLOW_MAX, JOINT_FOLLOW_MAX
+from ..core.joint_follow import DEFAULT_JOINT_FOLLOW
 from ..core.proxy import DEFAULT_SOLVE_VERTICES
 from ..core.targets import (
     DEFAULT_BEND_STRETCH,
@@ -176,6 +177,15 @@ class SIMPLEX_PG_settings(PropertyGroup):
         description="Joint Band Limb Radius: how much of the volume the bend stretch takes "
                     "(the band shortened along the limb) the band gives back by widening the "
                     "limb there: 1 keeps it, 0 lets a bent limb thin at the joint",
+    )
+    joint_follow: FloatProperty(
+        update=_rebind,
+        name="Joint Follow", min=0.0, max=JOINT_FOLLOW_MAX, soft_max=3.0,
+        default=DEFAULT_JOINT_FOLLOW,
+        description="Joint Band Limb Radius: pull the skin at each joint toward where the "
+                    "rig's bent limb passes, and place each part by its joints, so chains of "
+                    "joints land on their bones (0 = off; more holds them closer at some "
+                    "distortion). Off while Bone Follow is on",
     )
     solve_vertices: IntProperty(
         update=_rebind,

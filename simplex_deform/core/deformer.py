@@ -19,6 +19,7 @@ from . import mesh as meshlib
 from .bands import groups
 from .constrained import precompute
 from .errors import EmptyMeshError, InvalidInputError, OwnershipError, SingularSystemError
+from .joint_follow import JointFollow, Slabs, joint_slabs
 from .skeleton import as_transforms, bone_depths
 from .system import CORNERS, assemble, build_simplices
 from .targets import TargetSettings, build_drivers, driver_transforms, stretch_axes
@@ -30,6 +31,9 @@ PIN_FOLLOWS_BONE = -1  # a pin driver value: the pin follows its owning bone
 # (README, "Bone Follow"); far above, the system loses definiteness in double precision.
 FOLLOW_MAX = 1000.0
 NOT_FIXED = -2  # _constraints: the vertex is a free unknown
+# Joint Follow's largest weight: 3 already loses three of the quality bench's rows on
+# distortion (README, "Joint Follow"); 10 leaves room to hold a slab closer.
+JOINT_FOLLOW_MAX = 10.0
 PHI_MEMORY = 256 * 2**20  # bytes Φ may take (bind's phi_memory)
 PHI_BIND_BUDGET = 2.0  # seconds of estimated extra bind time the auto rule may spend on Φ
 TIMING_REPEATS = 3
@@ -127,9 +131,11 @@ def bind(
     energy="anchor",
     beta=1.0,
     bone_follow=0.0,
+    joint_follow=0.0,
     pins=None,
     pin_drivers=None,
     external_drivers=0,
+    anchors=None,
     twist=False,
     joint_blend=0.0,
     band="bone",
@@ -152,8 +158,12 @@ def bind(
     its rest shape); skeleton a Skeleton or None (pins only). energy 'anchor' (one vertex per
     piece fixed to its bone) or 'beta' (translation term, dimensionless `beta` scaled by the
     bounding-box diagonal squared). bone_follow: the bone follow term's weight, dimensionless
-    and scaled like beta, 0 = off (follow_weights). pins (p,) vertex indices with pin_drivers (p,):
-    PIN_FOLLOWS_BONE or an external driver index below `external_drivers`. dim 2 or 3 (None: 2
+    and scaled like beta, 0 = off (follow_weights). joint_follow: the joint follow term's weight
+    on each joint's cross-section, relative to its compliance, 0 = off (joint_follow.py; the
+    limb band only). pins (p,) vertex indices with pin_drivers (p,):
+    PIN_FOLLOWS_BONE or an external driver index below `external_drivers`. anchors: vertices
+    to anchor the free pieces at (anchored energy; each piece without one gets its own,
+    _piece_anchors): core.proxy gives a decimated copy the mesh's own. dim 2 or 3 (None: 2
     for a mesh in a z-plane). solver: the factorisation backend (factor.py), 'auto' = the
     fastest installed. phi_dtype: 'float64', or 'float32' to halve Φ's memory traffic when the
     result is only displayed in float32 (Blender's output attribute); the solve path is always
@@ -165,13 +175,14 @@ def bind(
     distance, None: along this mesh's edges). A connected piece whose faces all belong to one
     bone (and holds no pin) moves exactly with that bone (DESIGN.md §1.5). The keyword
     defaults are the paper's method (no twist spreading, hard boundaries); the extension's are
-    targets.DEFAULT_TWIST, DEFAULT_JOINT_BLEND, DEFAULT_BEND_STRETCH and DEFAULT_BEND_VOLUME
-    with band="limb", blend_map="face" (README, "Defaults and why").
+    targets.DEFAULT_TWIST, DEFAULT_JOINT_BLEND, DEFAULT_BEND_STRETCH, DEFAULT_BEND_VOLUME and
+    joint_follow.DEFAULT_JOINT_FOLLOW with band="limb", blend_map="face" (README, "Defaults
+    and why").
     """
     t_start = time.perf_counter()
     report = BindReport()
     say = progress or (lambda fraction, text: None)
-    _check_options(energy, beta, path, phi_dtype, bone_follow)
+    _check_options(energy, beta, path, phi_dtype, bone_follow, joint_follow)
     settings = TargetSettings(twist=bool(twist), joint_blend=float(joint_blend), band=band,
                               blend_map=blend_map, bend_stretch=float(bend_stretch),
                               bend_volume=float(bend_volume), levels=levels)
@@ -185,7 +196,7 @@ def bind(
     say(0.05, "targets")
     t0 = time.perf_counter()
     pieces = _piece_roles(mesh, pins)
-    anchors = _piece_anchors(mesh, mesh.areas, pieces.free, skeleton) \
+    anchors = _given_anchors(mesh, mesh.areas, pieces.free, skeleton, anchors) \
         if energy == "anchor" and pieces.free else np.zeros(0, np.int64)
     targets = _target_points(mesh, skeleton, settings, pins[pin_drivers == PIN_FOLLOWS_BONE],
                              anchors, band_distance)
@@ -215,6 +226,12 @@ def bind(
     fixed_driver = constrained[split.fixed]
     deformer = SimplexDeformer(mesh, skeleton, settings, targets, int(external_drivers),
                                system, split, fixed_driver, report)
+    if joint_follow > 0 and bone_follow == 0:
+        # Not with Bone Follow: its pull makes the energy see translation, so the anchors
+        # would hold the pieces and a slab's pull spike at them (the quadruped's branching
+        # chest at Bone Follow 100: 16 fold-overs, against 1).
+        deformer.joint_follow = _joint_follow(mesh, skeleton, settings, targets.drivers, split,
+                                              anchors, pins, float(joint_follow))
     report.timings.elimination = time.perf_counter() - t0
     say(0.7, "choosing the per-frame path")
     deformer.phi_dtype = np.dtype(phi_dtype)
@@ -224,7 +241,32 @@ def bind(
     return deformer
 
 
-def _check_options(energy, beta, path, phi_dtype, bone_follow=0.0):
+def _joint_follow(mesh, skeleton, settings, drivers, split, anchors, pins, follow):
+    """The bound Joint Follow correction (joint_follow.py), or None where nothing takes it:
+    the limb band's joints of pieces that span them and hold no pin (a pin places its piece as
+    the user asks: CesiumMan's soles pinned at rest through its walk, pulled at its joints too,
+    came out 1.2% of its size apart on a decimated copy and solving every vertex, against
+    0.2%), and each anchored piece's root region."""
+    if skeleton is None or mesh.dim != 3 or settings.band != "limb" or \
+            settings.joint_blend <= 0 or not drivers.count or drivers.band_radius is None:
+        return None
+    slabs = joint_slabs(mesh.vertices, mesh.triangles, mesh.owner, mesh.triangle_piece,
+                        skeleton, drivers.joint_parent, drivers.joint_child,
+                        drivers.band_radius, anchors, follow_weights(drivers, len(mesh.triangles)))
+    if slabs is None:
+        return None
+    # Slabs wholly on fixed vertices (a rigid piece's, an anchor's) pull nothing.
+    live = (np.asarray(abs(slabs.weights[:, split.free]).sum(axis=1)).ravel() > 0.5) & \
+        ~np.isin(slabs.piece, mesh.piece[pins])
+    if not (live & (slabs.joint >= 0)).any():
+        return None
+    slabs = Slabs(slabs.weights[live], slabs.parent[live], slabs.child[live], slabs.joint[live],
+                  slabs.piece[live], slabs.centroid[live])
+    return JointFollow(slabs, follow, skeleton, drivers.band_width, split.free, split.solve_free,
+                       mesh.piece[anchors], mesh.piece)
+
+
+def _check_options(energy, beta, path, phi_dtype, bone_follow=0.0, joint_follow=0.0):
     if energy not in ENERGIES:
         raise InvalidInputError(f"energy must be one of {ENERGIES}, got {energy!r}")
     if path not in PATHS:
@@ -235,6 +277,9 @@ def _check_options(energy, beta, path, phi_dtype, bone_follow=0.0):
         raise InvalidInputError(f"beta must be a finite number >= 0, got {beta}")
     if not np.isfinite(bone_follow) or not 0 <= bone_follow <= FOLLOW_MAX:
         raise InvalidInputError(f"bone_follow must be in [0, {FOLLOW_MAX:g}], got {bone_follow}")
+    if not np.isfinite(joint_follow) or not 0 <= joint_follow <= JOINT_FOLLOW_MAX:
+        raise InvalidInputError(
+            f"joint_follow must be in [0, {JOINT_FOLLOW_MAX:g}], got {joint_follow}")
 
 
 def _rest_mesh(vertices, faces, owner, skeleton, dim, report):
@@ -424,6 +469,20 @@ def _largest_incident_corner(n, tris, area):
     return best
 
 
+def _given_anchors(mesh, area, pieces, skeleton, given):
+    """One anchor per free piece: the first of `given` in it, else its own (_piece_anchors)."""
+    given = np.zeros(0, np.int64) if given is None else np.asarray(given, np.int64).reshape(-1)
+    if len(given) and (given.min() < 0 or given.max() >= len(mesh.vertices)):
+        raise InvalidInputError(f"an anchor is outside 0..{len(mesh.vertices) - 1}")
+    first = {}
+    for v in given[::-1]:
+        first[int(mesh.piece[v])] = int(v)
+    missing = [p for p in pieces if p not in first]
+    own = dict(zip(missing, _piece_anchors(mesh, area, missing, skeleton), strict=True)) \
+        if missing else {}
+    return np.array([first.get(p, own.get(p)) for p in pieces], dtype=np.int64)
+
+
 def _piece_anchors(mesh, area, pieces, skeleton):
     """One anchor per piece (choice): a vertex of the piece's faces owned by its root-most
     bone, so posing a limb leaves the body where it is: of those at least 0.9 of the farthest
@@ -476,6 +535,7 @@ class SimplexDeformer:
         self.split = split
         self.report = report
         self.rigid_bone = mesh.rigid_bone  # a piece owned by one bone moves exactly with it
+        self.joint_follow = None  # the Joint Follow correction (joint_follow.JointFollow)
         self.phi = None
         self.phi_dtype = np.dtype(np.float64)
         self._stride = self.dim + 1
@@ -595,11 +655,13 @@ class SimplexDeformer:
 
     def _frame(self, bone_transforms=None, external_transforms=None):
         """One pose's parameters: the stacked blocks [M'^T; T'] ((d+1) rows, d) of every
-        driver and external driver, and the bend stretch's (E, d) vectors and (J, 4)
-        coefficients (targets.driver_transforms)."""
+        driver and external driver, the bend stretch's (E, d) vectors and (J, 4)
+        coefficients (targets.driver_transforms), and the bone maps (B, 3, 4) (Joint Follow's
+        targets; None without drivers)."""
         d = self.dim
         parts = []
         vectors, coef = np.zeros((0, 3)), np.zeros((0, 4))
+        bones = None
         if self.drivers.count:
             if self.skeleton is not None:
                 bones = as_transforms(bone_transforms, self.skeleton.count)
@@ -617,11 +679,11 @@ class SimplexDeformer:
             blocks[start:start + len(maps), :d] = np.swapaxes(maps[:, :d, :d], 1, 2)
             blocks[start:start + len(maps), d] = maps[:, :d, 3]
             start += len(maps)
-        return blocks.reshape(-1, d), vectors[:, :d], coef
+        return blocks.reshape(-1, d), vectors[:, :d], coef, bones
 
     def _theta(self, frame):
         """θ of a frame: its blocks, then the 4E bend stretch terms c_jk v_e."""
-        blocks, vectors, coef = frame
+        blocks, vectors, coef, _ = frame
         terms = np.einsum("ek,er->ekr", coef[self.drivers.stretch_joint], vectors) \
             if self.drivers.stretch_terms else np.zeros((0, self.dim))
         return np.concatenate([blocks, terms.reshape(-1, self.dim)])
@@ -659,7 +721,7 @@ class SimplexDeformer:
                 theta = theta[self._seen_rows]
             xy = self.phi @ theta.astype(self.phi.dtype, copy=False)
         else:
-            blocks, vectors, coef = frame
+            blocks, vectors, coef, _ = frame
             xy = np.empty((len(self.rest), self.dim))
             if len(self.fixed):
                 xy[self.fixed] = self._fixed_map @ blocks + \
@@ -667,6 +729,8 @@ class SimplexDeformer:
             if len(self.free):
                 rhs = self._rhs_map @ blocks + self._rhs_stretch.apply(coef, vectors)
                 _scatter_free(xy, self.split.solve_free(rhs), self.fixed, self.free)
+        if self.joint_follow is not None:
+            self.joint_follow.apply(xy, frame[3], frame[2][:, 0])
         if self.dim == 3:
             return xy
         return np.concatenate([xy, self.rest[:, 2:]], axis=1)
@@ -703,7 +767,9 @@ class SimplexDeformer:
         report = self.report
         frame = (np.tile(np.eye(self._stride, self.dim), (self._k_total, 1)),
                  np.zeros((len(self.drivers.stretch_joint), self.dim)),
-                 np.zeros((len(self.drivers.joint_child), 4)))
+                 np.zeros((len(self.drivers.joint_child), 4)),
+                 None if self.skeleton is None else
+                 np.tile(np.eye(3, 4), (self.skeleton.count, 1, 1)))
         choice = path == "auto" and self.phi_bytes() <= phi_memory
         solve_time = _best_time(lambda: self._positions(frame, "solve"),
                                 TIMING_REPEATS if choice else 1)

@@ -277,8 +277,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     if not mesh.large.any():
         return bind_as_it_is()
     keep = kept_vertices(n, tris, tri_owner, pins)
-    # The copy is pinned where the mesh would be anchored (deformer.piece_anchors): a piece
-    # turned about a different point lands elsewhere.
+    # The copy is anchored where the mesh would be (deformer.piece_anchors): a piece turned
+    # about a different point lands elsewhere.
     anchors = deformer.piece_anchors(rest, tris, tri_owner, mesh.piece, skeleton, pins) \
         if options.get("energy", "anchor") == "anchor" else np.zeros(0, np.int64)
     keep[anchors] = True
@@ -295,7 +295,6 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
     held = np.concatenate([pins, anchors])
     if copy is None or not np.all(copy.exact[held] >= 0):
         return bind_as_it_is()  # a piece or a pin did not survive the decimation
-    held_drivers = np.concatenate([pin_drivers, np.full(len(anchors), deformer.PIN_FOLLOWS_BONE)])
     say(0.2, "binding the decimated copy")
     # The embedding needs only the copy: it is found on a second thread while the copy is
     # bound (numpy and cKDTree run without the GIL): at 150k vertices the bind 3.0 -> 2.45 s.
@@ -305,7 +304,8 @@ def bind_decimated(vertices, faces, owner, skeleton, decimate, solve_vertices, *
                                 copy.piece, copy.exact, copy.live,
                                 vertex_owners(n, tris, tri_owner), copy.owner)
         copy_deformer = deformer.bind(copy.vertices, copy.triangles, copy.owner, skeleton,
-                                      pins=copy.exact[held], pin_drivers=held_drivers,
+                                      pins=copy.exact[pins], pin_drivers=pin_drivers,
+                                      anchors=copy.exact[anchors],
                                       progress=lambda f, text: say(0.2 + 0.7 * f, text),
                                       path="solve", band_distance=FinerSurface(rest, tris),
                                       **options)

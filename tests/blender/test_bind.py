@@ -262,9 +262,11 @@ def test_a_failed_bind_leaves_the_armature_unset(empty_scene):
 
 def test_bone_follow_pulls_the_skin_onto_its_bones_and_survives_save_and_reload(
         empty_scene, extension, tmp_path):
-    """The Bone Follow setting rebinds with the follow term (a translation weight per face,
-    deformer.follow_weights) and brings each bone's faces nearer the bone's own placement
-    (CesiumMan's walk, frame 12); it is kept in the file."""
+    """The Joint Follow and Bone Follow settings rebind with their terms (slabs at the joints,
+    core/joint_follow.py; a translation weight per face, deformer.follow_weights) and each
+    brings each bone's faces nearer the bone's own placement than the bands alone (CesiumMan's
+    walk, frame 12: 2.1% of its size; the defaults' Joint Follow 0.3, 0.9%; Bone Follow 30,
+    which turns Joint Follow off, 0.85%); both are kept in the file."""
     obj, arm = import_rig("CesiumMan")
     assert bind(obj, arm) == {"FINISHED"}
     registry = _deform_module(extension)
@@ -286,11 +288,16 @@ def test_bone_follow_pulls_the_skin_onto_its_bones_and_survives_save_and_reload(
         return np.linalg.norm(_face_centroids(obj, posed) - expected, axis=1).mean() / size, \
             posed
 
-    before, _ = off_bones()
+    defaults, _ = off_bones()
     first = registry.get(obj)
-    obj.simplex_deform.bone_follow = 30.0
+    obj.simplex_deform.joint_follow = 0.0
     bpy.context.view_layer.update()
     assert registry.get(obj) is not first  # rebound
+    before, _ = off_bones()
+    assert defaults < 0.6 * before, (defaults, before)
+    obj.simplex_deform.joint_follow = 0.5  # left on: Bone Follow turns it off
+    obj.simplex_deform.bone_follow = 30.0
+    bpy.context.view_layer.update()
     after, posed = off_bones()
     assert after < 0.8 * before, (before, after)
     path = str(tmp_path / "follow.blend")
@@ -299,6 +306,7 @@ def test_bone_follow_pulls_the_skin_onto_its_bones_and_survives_save_and_reload(
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects[name]
     assert obj.simplex_deform.bone_follow == 30.0
+    assert obj.simplex_deform.joint_follow == 0.5
     bpy.context.scene.frame_set(1)
     bpy.context.scene.frame_set(frame)
     assert np.abs(evaluated_positions(obj) - posed).max() < 1e-6 * size

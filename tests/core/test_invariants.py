@@ -19,6 +19,9 @@ TARGETS = {
     "plain": {},
     "twist+blend": {"twist": True, "joint_blend": 0.3},
     "exact": {"twist": True, "joint_blend": 0.3, "levels": None},
+    # The extension's defaults, Joint Follow's correction included.
+    "defaults": {"twist": True, "joint_blend": 2.5, "band": "limb", "blend_map": "face",
+                 "bend_stretch": 0.8, "bend_volume": 0.75, "joint_follow": 0.3},
 }
 
 
@@ -159,7 +162,8 @@ def test_a_rigid_motion_of_the_last_pose_reuses_the_last_solve(rng, monkeypatch)
     sk = shapes.chain_skeleton(2)
     owner = shapes.nearest_bone_owner(v, t, sk)
     d = bind(v, t, owner, sk, twist=True, joint_blend=2.5, band="limb", blend_map="face",
-             bend_stretch=0.8, bend_volume=0.75)
+             bend_stretch=0.8, bend_volume=0.75, joint_follow=0.3)
+    assert d.joint_follow is not None  # its correction moves with the rig too
     rest = np.tile(np.eye(4), (2, 1, 1))  # bone.matrix_local = I: pose matrices are the maps
 
     def frame(maps):

@@ -1,6 +1,7 @@
 """Joint bands set by the limb (DESIGN.md §1.2) on the procedural quadruped and thick tubes:
 the extension's defaults (the limb band, 2.5 radii, one map per band face, 0.8 of the bend
-stretch) against linear blend skinning with the same weights (README, "Defaults and why")."""
+stretch, Joint Follow 0.3) against linear blend skinning with the same weights (README,
+"Defaults and why")."""
 
 import numpy as np
 import pytest
@@ -8,6 +9,7 @@ import pytest
 from simplex_deform.core import mesh, metrics, shapes
 from simplex_deform.core.deformer import bind
 from simplex_deform.core.errors import InvalidInputError
+from simplex_deform.core.joint_follow import DEFAULT_JOINT_FOLLOW
 from simplex_deform.core.skeleton import Skeleton
 from simplex_deform.core.targets import (
     DEFAULT_BEND_STRETCH,
@@ -20,7 +22,7 @@ from helpers import joint_rotation
 
 DEFAULTS = dict(twist=DEFAULT_TWIST, joint_blend=DEFAULT_JOINT_BLEND, band="limb",
                 blend_map="face", bend_stretch=DEFAULT_BEND_STRETCH,
-                bend_volume=DEFAULT_BEND_VOLUME)
+                bend_volume=DEFAULT_BEND_VOLUME, joint_follow=DEFAULT_JOINT_FOLLOW)
 X = (1.0, 0.0, 0.0)
 
 
@@ -192,8 +194,9 @@ def test_bone_follow_holds_the_limb_end_on_its_bone(degrees, follow):
 
 def test_bone_follow_holds_a_body_on_its_bones_at_a_branching_joint(quadruped):
     """The chest's three children bend 90° at once: the bands cover the short chest, and the
-    parts the rig gives wholly to one bone sit 5.3% of the size off their bones; at 100, 2.7%
-    with no fold where LBS folds 75 edges."""
+    parts the rig gives wholly to one bone sit 5.3% of the size off their bones with the
+    bands alone (Joint Follow 0); at Bone Follow 100 (which turns Joint Follow off), 2.7% with
+    no fold where LBS folds 75 edges. The defaults (Joint Follow 0.3) fold no more either."""
     c, owner, ours = quadruped
     transforms = shapes.pose_transforms(c.skeleton, c.names, POSES["branching joint 90°"])
     lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
@@ -201,13 +204,17 @@ def test_bone_follow_holds_a_body_on_its_bones_at_a_branching_joint(quadruped):
     bone = np.argmax(c.weights[rigid], axis=1)
     placed = np.einsum("kij,kj->ki", transforms[bone, :, :3], c.vertices[rigid]) + \
         transforms[bone, :, 3]
-    followed = bind(c.vertices, c.triangles, owner, c.skeleton, **DEFAULTS, bone_follow=100.0)
+    options = {**DEFAULTS, "joint_follow": 0.0}
+    bands = bind(c.vertices, c.triangles, owner, c.skeleton, **options)
+    followed = bind(c.vertices, c.triangles, owner, c.skeleton, **options, bone_follow=100.0)
+    assert followed.joint_follow is None
     off = {}
-    for name, d in (("defaults", ours), ("follow", followed)):
+    for name, d in (("defaults", ours), ("bands", bands), ("follow", followed)):
         x = d.deform(transforms)
         off[name] = np.linalg.norm(x[rigid] - placed, axis=1).mean()
         assert _folds(c, x) <= 1 < _folds(c, lbs)
-    assert off["follow"] < 0.6 * off["defaults"], off
+    assert off["follow"] < 0.6 * off["bands"], off
+    assert off["defaults"] < off["bands"], off
 
 
 @pytest.mark.parametrize("degrees", [60.0, 90.0])
