@@ -27,8 +27,9 @@ a low-rank correction of the frame's solution x⁰ (Woodbury): with Z = K_ff⁻�
 S = C Z + diag(s)/f, an anchored piece first moves by the translation t its slabs ask for (the
 energy is blind to it: the anchor only fixed the gauge), t = (Tᵀ S⁻¹ T)⁻¹ Tᵀ S⁻¹ r, r = p − C x⁰,
 then x_f += Z S⁻¹ (r − T t). Held by the anchor alone, a slab's pull made a spike at the
-anchor (the long-necked bird's neck S: 2 fold-overs). Nothing is refactorised; a frame adds
-C x (sparse), a (k, k) product and one (free, k) product.
+anchor (the long-necked bird's neck S: 2 fold-overs). Nothing is refactorised: the bind
+solves once per slab, and a frame adds C x (sparse) and one (n, k) product, the translation
+folded into it.
 """
 
 from dataclasses import dataclass
@@ -115,6 +116,9 @@ def joint_slabs(rest, triangles, owner, piece, skeleton, joint_parent, joint_chi
         weight = area * root_weights
         for vertex in anchors:
             incident = np.nonzero((triangles == vertex).any(axis=1))[0]
+            incident = incident[owner[incident] >= 0]
+            if not len(incident):
+                continue
             bone = owner[incident[0]]
             faces = by_owner[bone]
             faces = faces[(piece[faces] == piece[incident[0]]) & (weight[faces] > 0)]
