@@ -144,7 +144,9 @@ def binding_mb(core_bindings):
     for b in core_bindings:
         d = b.deformer
         embedding = getattr(d, "embedding", None)  # a decimated copy's (core.proxy)
-        for owner in (b, d, getattr(d, "copy", d), d.split, d.drivers, embedding):
+        follow = getattr(getattr(d, "copy", d), "joint_follow", None)  # core/joint_follow.py
+        for owner in (b, d, getattr(d, "copy", d), d.split, d.drivers, embedding, follow,
+                      getattr(follow, "slabs", None)):
             for value in vars(owner).values() if hasattr(owner, "__dict__") else ():
                 add(value)
         phi += _nbytes(d.phi) if d.phi is not None else 0
