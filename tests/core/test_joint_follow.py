@@ -6,6 +6,7 @@ import pytest
 
 from simplex_deform.core import metrics, shapes
 from simplex_deform.core.deformer import bind
+from simplex_deform.core.errors import InvalidInputError
 from simplex_deform.core.joint_follow import DEFAULT_JOINT_FOLLOW, beam_offsets
 from simplex_deform.core.system import assemble, build_simplices
 from simplex_deform.core.targets import (
@@ -103,3 +104,17 @@ def test_off_with_bone_follow_and_with_the_bone_band(tube):
         is None
     assert bind(v, t, owner, sk, twist=True, joint_blend=0.5, band="bone", blend_map="joint",
                 joint_follow=1.0).joint_follow is None
+
+
+def test_bind_anchors_a_piece_where_it_is_told(tube):
+    """core.proxy anchors its decimated copy at the mesh's own anchors (bind's anchors=), not
+    with pins: a pinned piece takes no Joint Follow, an anchored one has its translation
+    fitted."""
+    v, t, sk, owner = tube
+    own = bind(v, t, owner, sk, **BANDS).report.anchors
+    told = int(t[owner == 0][3, 0])
+    assert told not in own
+    d = bind(v, t, owner, sk, **BANDS, anchors=[told], joint_follow=0.3)
+    assert d.report.anchors == [told] and d.joint_follow is not None
+    with pytest.raises(InvalidInputError):
+        bind(v, t, owner, sk, **BANDS, anchors=[len(v)])
