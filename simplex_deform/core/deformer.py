@@ -19,7 +19,7 @@ from . import mesh as meshlib
 from .bands import groups
 from .constrained import precompute
 from .errors import EmptyMeshError, InvalidInputError, OwnershipError, SingularSystemError
-from .joint_follow import JointFollow, Slabs, joint_slabs
+from .joint_follow import JointFollow, joint_slabs
 from .skeleton import as_transforms, bone_depths
 from .system import CORNERS, assemble, build_simplices
 from .targets import TargetSettings, build_drivers, driver_transforms, stretch_axes
@@ -256,12 +256,11 @@ def _joint_follow(mesh, skeleton, settings, drivers, split, anchors, pins, follo
     if slabs is None:
         return None
     # Slabs wholly on fixed vertices (a rigid piece's, an anchor's) pull nothing.
-    live = (np.asarray(abs(slabs.weights[:, split.free]).sum(axis=1)).ravel() > 0.5) & \
-        ~np.isin(slabs.piece, mesh.piece[pins])
+    on_fixed = np.asarray(slabs.weights[:, split.fixed].sum(axis=1)).ravel()
+    live = (on_fixed < 0.5) & ~np.isin(slabs.piece, mesh.piece[pins])
     if not (live & (slabs.joint >= 0)).any():
         return None
-    slabs = Slabs(slabs.weights[live], slabs.parent[live], slabs.child[live], slabs.joint[live],
-                  slabs.piece[live], slabs.centroid[live])
+    slabs = slabs.take(live)
     return JointFollow(slabs, follow, skeleton, drivers.band_width, split.free, split.solve_free,
                        mesh.piece[anchors], mesh.piece)
 

@@ -67,6 +67,11 @@ class Slabs:
     def count(self):
         return len(self.parent)
 
+    def take(self, keep):
+        """The slabs where `keep` (k,) is True."""
+        return Slabs(self.weights[keep], self.parent[keep], self.child[keep], self.joint[keep],
+                     self.piece[keep], self.centroid[keep])
+
 
 def joint_slabs(rest, triangles, owner, piece, skeleton, joint_parent, joint_child, radius,
                 anchors=(), root_weights=None):
@@ -114,17 +119,15 @@ def joint_slabs(rest, triangles, owner, piece, skeleton, joint_parent, joint_chi
         add(np.concatenate([by_owner[a], by_owner[c]]), near_plane, area.take, a, c, j, spans)
     if root_weights is not None:
         weight = area * root_weights
-        for vertex in anchors:
-            incident = np.nonzero((triangles == vertex).any(axis=1))[0]
-            incident = incident[owner[incident] >= 0]
-            if not len(incident):
+        for face in _first_owned_faces(triangles, owner, anchors):
+            if face < 0:
                 continue
-            bone = owner[incident[0]]
+            bone = owner[face]
             faces = by_owner[bone]
-            faces = faces[(piece[faces] == piece[incident[0]]) & (weight[faces] > 0)]
+            faces = faces[(piece[faces] == piece[face]) & (weight[faces] > 0)]
             if len(faces):
                 add(faces, lambda v: (np.ones(len(v), bool), 1.0), weight.take, bone, bone, -1,
-                    piece[faces[:1]])
+                    [piece[face]])
     if not rows:
         return None
     v, w, a, c, j, p = zip(*rows, strict=True)
@@ -133,6 +136,20 @@ def joint_slabs(rest, triangles, owner, piece, skeleton, joint_parent, joint_chi
                              np.concatenate([[0], np.cumsum(count)])), shape=(len(rows), n))
     return Slabs(weights, np.array(a), np.array(c), np.array(j), np.array(p),
                  weights @ rest)
+
+
+def _first_owned_faces(triangles, owner, vertices):
+    """(k,) each vertex's lowest-numbered incident face that has an owner (-1: none), from
+    one pass over the owned faces."""
+    vertices = np.asarray(vertices, np.int64)
+    slot = np.full(int(triangles.max(initial=-1)) + 1, -1, np.int64)
+    slot[vertices] = np.arange(len(vertices))
+    owned = np.nonzero(owner >= 0)[0]
+    hit = slot[triangles[owned]]  # (owned, 3): which of the vertices each corner is
+    on = hit >= 0
+    first = np.full(len(vertices), len(owner), np.int64)
+    np.minimum.at(first, hit[on], np.broadcast_to(owned[:, None], hit.shape)[on])
+    return np.where(first < len(owner), first, -1)
 
 
 def beam_offsets(angle, stretch):
