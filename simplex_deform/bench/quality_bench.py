@@ -3,17 +3,18 @@
 same mesh, same pose (DESIGN.md §3). Needs the bpy module.
 
 Rows: a two-bone tube and RiggedSimple (bends, twists), a procedural quadruped (core/shapes.py:
-thick body, a short ankle bone between long ones, joints with three and four children, bends
-of 60–120° at several joints at once), a procedural finger (short phalanges curled up to 90° at
+thick body, a short ankle bone between long ones, joints with three and four children, bends of
+60–120° at several joints at once), a procedural finger (short phalanges curled up to 90° at
 every joint), a hand (a palm with five three-bone fingers: one curled, the thumb, a fist, a
-spread) and five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod,
-U tube), the animations of CesiumMan, Fox and RiggedFigure, RobotExpressive's skinned
-hands, the procedural character of the real-character tests (bench/characters.py: an arm's
-skin holding an elbow ball and nine finger segments, and a torso), and three characters built
-from Blender's Rigify metarigs (bench/rigify_characters.py: a human, a wolf, a bird). Simplex
-Deform is bound through `core.deformer.bind` on the arrays the extension reads
-(blender/inputs.py), with ownership from the rig's weights (DESIGN.md §1.4), so every variant
-(also ones the UI does not offer, like the legacy band) is measured the same way.
+spread), five rigs of a held-out study (core/shapes.py: snake, thick limb, arm, hexapod, U
+tube), three of a second (octopus, stocky biped, long-necked bird) and five of a third (spider,
+dragon tail, low-poly arm, hunched torso, gapped shoulder), the animations of CesiumMan, Fox and
+RiggedFigure, RobotExpressive's skinned hands, the procedural character of the real-character
+tests (bench/characters.py: an arm's skin holding an elbow ball and nine finger segments, and a
+torso), and three characters built from Blender's Rigify metarigs (bench/rigify_characters.py: a
+human, a wolf, a bird). Simplex Deform is bound through `core.deformer.bind` on the arrays the
+extension reads (blender/inputs.py), with ownership from the rig's weights (DESIGN.md §1.4), so
+every variant (also ones the UI does not offer, like the legacy band) is measured the same way.
 """
 
 import json
@@ -504,6 +505,12 @@ CREATURES = {  # case: (build, the picture's pose and view direction, or None: n
     "octopus": (shapes.octopus, None),
     "biped": (shapes.biped, ("sit: hips 90°, knees 90°", (-1.0, 0.0, 0.0))),
     "long-necked bird": (shapes.long_necked_bird, None),
+    # A third held-out study (README, Quality), after Joint Follow was chosen.
+    "spider": (shapes.spider, None),
+    "dragon tail": (shapes.dragon_tail, None),
+    "low-poly arm": (shapes.low_poly_arm, None),
+    "hunched torso": (shapes.hunched_torso, None),
+    "gapped shoulder": (shapes.gapped_shoulder, None),
 }
 
 

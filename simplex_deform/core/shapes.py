@@ -1,5 +1,6 @@
-"""Procedural meshes and skeletons for tests and benchmarks: a capped tube, a flat grid and a
-rigged quadruped."""
+"""Procedural meshes and skeletons for tests and benchmarks: a capped tube, a flat grid, and
+rigged creatures of one closed skin with smooth weights (the quadruped, the finger and hand,
+the held-out studies' creatures; README, Quality)."""
 
 from dataclasses import dataclass
 
@@ -449,6 +450,101 @@ def long_necked_bird(cell=0.017):
     poses = {"neck S ±30° ×6": s_curve, "neck and tail curled": curl,
              "crouch: 50/-90/70°": crouch}
     return capsule_creature(bones, poses, cell, blend=0.04, pad=0.25)
+
+
+# A third held-out study (README, Quality), built after Joint Follow was chosen: structures the
+# bench had not had.
+def spider(cell=0.012):
+    """A round body with eight legs of three bones from that one bone (a joint with eight
+    children), thin legs kinked up at the knee; walking (neighbouring legs swung toward each
+    other) and tucked in."""
+    bones = [("body", None, (0, -0.15, 0.3), (0, 0.15, 0.3), 0.14)]
+    walk, tuck = {}, {}
+    for k in range(8):
+        side = 1.0 if k < 4 else -1.0
+        angle = np.radians((-60.0, -20.0, 20.0, 60.0)[k % 4])
+        out = np.array([side * np.cos(angle), np.sin(angle), 0.0])
+        head = np.array([0, 0, 0.3]) + 0.1 * out
+        knee = head + 0.25 * out + np.array([0, 0, 0.12])
+        ankle = knee + 0.3 * out + np.array([0, 0, -0.3])
+        foot = ankle + 0.12 * out + np.array([0, 0, -0.06])
+        lift = tuple(np.cross(out, _Z).tolist())
+        name = f"leg{k}"
+        bones += [(f"{name}.a", "body", tuple(head), tuple(knee), 0.035),
+                  (f"{name}.b", f"{name}.a", tuple(knee), tuple(ankle), (0.03, 0.022)),
+                  (f"{name}.c", f"{name}.b", tuple(ankle), tuple(foot), (0.022, 0.015))]
+        sign = 1.0 if k % 2 else -1.0
+        walk[f"{name}.a"] = (_Z, 20.0 * sign)
+        walk[f"{name}.b"] = (lift, 25.0 * sign)
+        tuck[f"{name}.a"] = (lift, -30.0)
+        tuck[f"{name}.b"] = (lift, 60.0)
+        tuck[f"{name}.c"] = (lift, 40.0)
+    return capsule_creature(bones, {"walk": walk, "legs tucked 30/60/40°": tuck}, cell,
+                            blend=0.03, pad=0.2)
+
+
+def dragon_tail(cell=0.012):
+    """Hips and a tail of twelve bones 0.1 long tapering from radius 0.14 by 0.88 per bone,
+    curled up 25° at every joint (300° in all) and swung into a sideways S."""
+    bones = [("hips", None, (0, 0.2, 0.5), (0, 0, 0.5), 0.16)]
+    curl, s_curve = {}, {}
+    parent, head, radius = "hips", np.array([0, 0, 0.5]), 0.14
+    for k in range(12):
+        tail = head + np.array([0, -0.1, 0.0])
+        name = f"tail{k}"
+        bones.append((name, parent, tuple(head), tuple(tail), (radius, 0.88 * radius)))
+        curl[name] = (_X, 25.0)
+        s_curve[name] = (_Z, 30.0 if k < 6 else -30.0)
+        parent, head, radius = name, tail, 0.88 * radius
+    return capsule_creature(bones, {"curled up 25° ×12": curl, "S sideways ±30° ×12": s_curve},
+                            cell, blend=0.03, pad=0.2)
+
+
+def low_poly_arm(cell=0.045):
+    """A game-resolution arm (392 vertices, 8 around the forearm): clavicle, upper arm,
+    forearm and hand."""
+    bones = [("clavicle", None, (0, 0, 1.5), (0.2, 0, 1.5), 0.09),
+             ("upper", "clavicle", (0.2, 0, 1.5), (0.55, 0, 1.5), (0.09, 0.07)),
+             ("fore", "upper", (0.55, 0, 1.5), (0.85, 0, 1.5), (0.065, 0.05)),
+             ("hand", "fore", (0.85, 0, 1.5), (0.97, 0, 1.5), 0.05)]
+    poses = {"elbow 120°": {"fore": (_Y, -120.0)},
+             "shoulder 80°, elbow 90°, wrist 50°": {"upper": (_Y, 80.0), "fore": (_Z, 90.0),
+                                                     "hand": (_Y, -50.0)}}
+    return capsule_creature(bones, poses, cell, blend=0.03, pad=0.15)
+
+
+def hunched_torso(cell=0.02, behind=0.1):
+    """A torso whose spine runs near its back: the skin of capsules about the middle of a body
+    0.17-0.2 in radius, the pelvis, spine and neck bones `behind` (0.1) back from it (bones
+    off the limb's axis, as a human spine lies); bowing forward and bending sideways with a
+    twist."""
+    bones = [("pelvis", None, (0, 0, 1.0), (0, 0, 1.15), (0.2, 0.18)),
+             ("spine1", "pelvis", (0, 0, 1.15), (0, 0, 1.35), (0.18, 0.17)),
+             ("spine2", "spine1", (0, 0, 1.35), (0, 0, 1.55), (0.17, 0.19)),
+             ("neck", "spine2", (0, 0, 1.55), (0, -0.05, 1.7), 0.06),
+             ("head", "neck", (0, -0.05, 1.7), (0, -0.08, 1.9), 0.11)]
+    poses = {"bow 30° ×2, neck 30°": {"spine1": (_X, 30.0), "spine2": (_X, 30.0),
+                                      "neck": (_X, 30.0)},
+             "side bend 25° ×2, twist 30°": {"spine1": (_Y, 25.0),
+                                              "spine2": [(_Y, 25.0), (_Z, 30.0)]}}
+    skin = capsule_creature(bones, poses, cell, blend=0.06, pad=0.3)
+    back = np.array([0.0, behind, 0.0])
+    sk = skin.skeleton
+    moved = Skeleton(sk.heads + back, sk.tails + back, sk.parents)
+    return Creature(skin.vertices, skin.triangles, moved, skin.names,
+                    distance_weights(skin.vertices, moved), poses)
+
+
+def gapped_shoulder(cell=0.015):
+    """A chest, a clavicle and an arm whose bones are not connected: the upper arm's head sits
+    0.06 from the clavicle's tail, as in many game rigs."""
+    bones = [("chest", None, (0, 0, 1.2), (0, 0, 1.5), 0.16),
+             ("clavicle", "chest", (0.05, 0, 1.45), (0.16, 0, 1.47), 0.06),
+             ("upper", "clavicle", (0.22, 0, 1.45), (0.5, 0, 1.40), (0.06, 0.05)),
+             ("fore", "upper", (0.5, 0, 1.40), (0.75, 0, 1.38), (0.045, 0.035))]
+    poses = {"arm down 70°, elbow 100°": {"upper": (_Y, -70.0), "fore": (_Z, 100.0)},
+             "arm up 80°, clavicle 20°": {"clavicle": (_Y, 20.0), "upper": (_Y, 60.0)}}
+    return capsule_creature(bones, poses, cell, blend=0.03, pad=0.2)
 
 
 def hand(cell=0.02):
