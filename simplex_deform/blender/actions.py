@@ -135,9 +135,12 @@ def bind_object(obj, progress=None, record_rest=False):
         elif completed:
             bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
         skeleton = mesh_rig.skeleton
-    dim = 3 if s.force_3d or not is_planar_xy(bound.mesh.vertices) else 2
+    # Solved where the rig's bones turn rigidly (an unapplied non-uniform scale undone).
+    space = mesh_rig.space if skeleton is not None else None
+    vertices = bound.mesh.vertices if space is None else space.points(bound.mesh.vertices)
+    dim = 3 if s.force_3d or not is_planar_xy(vertices) else 2
     deformer = bind_decimated(
-        bound.mesh.vertices, bound.mesh.polygons, owner, skeleton, decimate, s.solve_vertices,
+        vertices, bound.mesh.polygons, owner, skeleton, decimate, s.solve_vertices,
         energy=s.energy.lower(), beta=s.beta, bone_follow=s.bone_follow,
         pins=bound.pins, pin_drivers=bound.pin_drivers,
         external_drivers=len(bound.targets), twist=s.twist,
@@ -151,11 +154,12 @@ def bind_object(obj, progress=None, record_rest=False):
     )
     keys = None
     if bound.shape_keys is not None:
-        keys = CarriedKeys(bound.shape_keys.offsets,
+        offsets = bound.shape_keys.offsets
+        keys = CarriedKeys(offsets if space is None else space.points(offsets),
                            vertex_bones(deformer, bound.mesh.weld_index, owner))
     core = MeshBinding(deformer, bound.mesh.weld_index,
                        bound.rig.rest_matrices if bound.rig is not None else None,
-                       s.bone_mode, tuple(bound.target_rests), keys)
+                       s.bone_mode, tuple(bound.target_rests), keys, space)
     registry.store(obj, registry.Binding(
         core=core, bone_names=names, armature=bound.armature, targets=bound.targets,
         key_names=bound.shape_keys.names if bound.shape_keys is not None else [],

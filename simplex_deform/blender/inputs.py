@@ -9,7 +9,7 @@ import numpy as np
 
 from ..core import mesh as meshlib
 from ..core import skeleton as skel
-from ..core.binding import FramePose
+from ..core.binding import FramePose, SolveSpace, solve_space
 from ..core.errors import BindError, ShapeKeyError
 from . import armature_io, mesh_io
 from .properties import DEFAULT_PIN_GROUP
@@ -63,23 +63,33 @@ def read_rig(armature):
 @dataclass
 class MeshRig:
     names: list
-    skeleton: skel.Skeleton  # segments in the mesh's local space
+    skeleton: skel.Skeleton  # segments in the solve's space (the mesh's local space, or `space`)
     active: np.ndarray  # (B,) bones that may own faces
+    space: SolveSpace | None = None  # where an unapplied non-uniform scale is undone
+
+    def points(self, local):
+        """The mesh's local points (n, 3) in the skeleton's space."""
+        return local if self.space is None else self.space.points(local)
 
 
 def mesh_rig(obj, armature, points, rig=None, weights_hint=True, weights=None):
-    """Deform bones as segments in the mesh's local space (skeleton_from_joints), and which may
-    own faces. With `weights_hint`, a bone whose vertex group on this mesh exists but holds no
-    weight takes no part (imported rigs: glTF root joints, unweighted helpers). `weights` the
-    (n, B) vertex-group weights of the rig's bones when the caller has read them already."""
+    """Deform bones as segments (skeleton_from_joints) in the space the mesh is segmented and
+    solved in: its local space, or core.binding.SolveSpace where that is not a similarity of
+    the armature's; and which bones may own faces. With `weights_hint`, a bone whose vertex
+    group on this mesh exists but holds no weight takes no part (imported rigs: glTF root
+    joints, unweighted helpers). `weights` the (n, B) vertex-group weights of the rig's bones
+    when the caller has read them already. `points`: the mesh's, local."""
     rig = rig or read_rig(armature)
-    to_mesh = skel.space_map(armature_io.world_matrix(obj), armature_io.world_matrix(armature))
+    mesh_world, armature_world = armature_io.world_matrix(obj), armature_io.world_matrix(armature)
+    to_mesh = skel.space_map(mesh_world, armature_world)
+    found = MeshRig(rig.names, None, None, solve_space(mesh_world, armature_world))
     hint = ~_empty_groups(obj, rig.names, weights) if weights_hint else None
-    skeleton, active = skel.skeleton_from_joints(
-        skel.apply_transform(to_mesh, rig.heads), skel.apply_transform(to_mesh, rig.tails),
-        rig.parents, points=points, active=hint,
+    found.skeleton, found.active = skel.skeleton_from_joints(
+        found.points(skel.apply_transform(to_mesh, rig.heads)),
+        found.points(skel.apply_transform(to_mesh, rig.tails)),
+        rig.parents, points=None if points is None else found.points(points), active=hint,
     )
-    return MeshRig(rig.names, skeleton, active)
+    return found
 
 
 def _empty_groups(obj, names, weights=None):

@@ -109,13 +109,14 @@ def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, r
         report.by_weights = int(take.sum())
     mesh_rig = mesh_rig or inputs.mesh_rig(obj, armature, mesh.vertices, rig, weights=weights)
     skeleton, active = mesh_rig.skeleton, mesh_rig.active
+    vertices = mesh_rig.points(mesh.vertices)  # where the skeleton is: the solve's space
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     if source in ("AUTO", "GEOMETRY") and (owner < 0).any():
         say(0.2, "segmenting")
         fixed = owner >= 0
         geometric, seg_report = seg.segment(
-            mesh.vertices, mesh.polygons, skeleton, active=active,
-            crossings=raycast.crossing_counter(mesh.vertices, tris),
+            vertices, mesh.polygons, skeleton, active=active,
+            crossings=raycast.crossing_counter(vertices, tris),
             delta=delta if delta > 0 else None, locked=fixed, locked_owner=owner,
             progress=lambda f, text: say(0.2 + 0.7 * f, text),
         )
@@ -123,8 +124,8 @@ def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, r
         report.delta = seg_report.delta
         owner = geometric
     if (owner < 0).any():
-        centroids, areas = seg.face_centroids_and_areas(mesh.vertices, tris, tri_face, n_faces)
-        piece, _ = seg.face_pieces(mesh.vertices, tris, tri_face, n_faces)
+        centroids, areas = seg.face_centroids_and_areas(vertices, tris, tri_face, n_faces)
+        piece, _ = seg.face_pieces(vertices, tris, tri_face, n_faces)
         owner, report.by_neighbours, report.by_whole_piece = core_ownership.complete(
             owner, seg.face_adjacency(corners, starts, totals, n_faces), piece, centroids,
             areas, skeleton, active)

@@ -2,7 +2,8 @@
 
 The Blender layer reads a frame as plain arrays (a `FramePose`: the armature's pose matrices and
 world matrix, the mesh's world matrix, the pin objects' world matrices, the shape-key values) and
-calls `MeshBinding.deform` once; this composes the space maps (§1.2), segment mode, hooks and the
+calls `MeshBinding.deform` once; this composes the space maps (§1.2; a mesh whose local space is
+no similarity of its armature's is solved in a `SolveSpace`), segment mode, hooks and the
 carried shape-key offsets, and returns the positions of the mesh's own (unwelded) vertices.
 """
 
@@ -48,6 +49,49 @@ class CarriedKeys:
         return np.einsum("nij,nj->ni", linear[self.vertex_bone], offset)
 
 
+# A mesh-to-armature map whose singular values spread by less than this (relative) is taken as
+# a similarity: the mesh is solved in its own local space.
+SIMILARITY_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class SolveSpace:
+    """Coordinates y = K x for the solve of a mesh whose local space x is not a similarity of
+    its armature's (an object's unapplied non-uniform scale, or a shear from a parent's): the
+    method measures lengths, angles and turns (DESIGN.md §1), which such a map distorts, and
+    the bone maps there are not rotations. K is the stretch P of the polar decomposition U P
+    of the mesh-to-armature map's linear part, so y is the armature's space up to a rotation
+    (or reflection) U, in which the rig's bones turn rigidly. Fixed at bind."""
+
+    to_solve: np.ndarray  # (3, 3) K
+    to_local: np.ndarray  # (3, 3) K^-1
+
+    def points(self, x):
+        """Points or vectors (..., 3), local to solve space (K has no translation)."""
+        return np.asarray(x, dtype=np.float64) @ self.to_solve.T
+
+    def local(self, y):
+        return y @ self.to_local.T
+
+    def maps(self, maps):
+        """(k, 3, 4) affine maps of local space as maps of solve space: K M K^-1."""
+        out = np.empty_like(maps)
+        out[:, :, :3] = self.to_solve @ maps[:, :, :3] @ self.to_local
+        out[:, :, 3] = maps[:, :, 3] @ self.to_solve.T
+        return out
+
+
+def solve_space(mesh_world, armature_world):
+    """The SolveSpace of a mesh bound to an armature, from both world matrices at bind, or
+    None when the mesh's local space is a similarity of the armature's (it is solved there)."""
+    linear = skel.space_maps(mesh_world, armature_world)[1][:3, :3]  # mesh local -> armature
+    _, sigma, vt = np.linalg.svd(linear)
+    if sigma.max() - sigma.min() <= SIMILARITY_TOLERANCE * sigma.max():
+        return None
+    stretch = (vt.T * sigma) @ vt
+    return SolveSpace(stretch, (vt.T / sigma) @ vt)
+
+
 def vertex_bones(deformer, weld_index, face_owner):
     """Per original vertex, the owner bone of its largest incident face (-1: none)."""
     tris = deformer.triangles
@@ -67,7 +111,8 @@ class MeshBinding:
     rest_matrices: np.ndarray | None  # (B, 4, 4) bone.matrix_local at bind, armature space
     bone_mode: str = "MATRIX"
     target_rests: tuple = ()  # per external driver: (4, 4) world matrix at bind, None = REST
-    keys: CarriedKeys | None = None
+    keys: CarriedKeys | None = None  # offsets in the solve's space
+    space: SolveSpace | None = None  # the deformer's space (None: the mesh's local space)
 
     def __post_init__(self):
         if self.bone_mode not in BONE_MODES:
@@ -85,6 +130,8 @@ class MeshBinding:
         if self.rigid:
             self.vertex_bone = bone[self.weld_index]
             self.vertex_rest = self.deformer.rest[self.weld_index]
+            if self.space is not None:
+                self.vertex_rest = self.space.local(self.vertex_rest)
         # The last solve (its bone maps and positions), and the bones the mesh reads: a frame
         # whose maps of those bones are the last ones moved by one rigid motion is that motion
         # of the last positions (_moved_rigidly).
@@ -94,11 +141,14 @@ class MeshBinding:
             if len(self.deformer.rest) else 1.0
 
     def bone_transforms(self, pose):
-        """(B, 3, 4) bone maps in the mesh's local space (DESIGN.md §1.2), or None."""
+        """(B, 3, 4) bone maps in the deformer's space (DESIGN.md §1.2; the mesh's local space
+        unless `space`), or None."""
         if self.rest_matrices is None:
             return None
         to_mesh, from_mesh = skel.space_maps(pose.mesh_world, pose.armature_world)
         maps = skel.blender_transforms(pose.pose_matrices, self.rest_inverse, to_mesh, from_mesh)
+        if self.space is not None:
+            maps = self.space.maps(maps)
         if self.bone_mode == "SEGMENT":
             sk = self.deformer.skeleton
             heads = skel.apply_transforms(maps, sk.heads)
@@ -107,13 +157,14 @@ class MeshBinding:
         return maps
 
     def external_transforms(self, pose):
-        """(E, 3, 4) pin-target maps in the mesh's local space, or None."""
+        """(E, 3, 4) pin-target maps in the deformer's space, or None."""
         if not self.target_rests:
             return None
-        maps = [np.eye(3, 4) if rest is None else
-                skel.object_motion(pose.mesh_world, rest, world)
-                for rest, world in zip(self.target_rests, pose.target_worlds, strict=True)]
-        return np.stack(maps)
+        maps = np.stack([np.eye(3, 4) if rest is None else
+                         skel.object_motion(pose.mesh_world, rest, world)
+                         for rest, world in zip(self.target_rests, pose.target_worlds,
+                                                strict=True)])
+        return maps if self.space is None else self.space.maps(maps)
 
     def _moved_rigidly(self, bones):
         """The last positions moved by M when every used bone's map is M times its map of the
@@ -159,6 +210,8 @@ class MeshBinding:
         weights = pose.key_weights
         if self.keys is not None and weights is not None and weights.any() and bones is not None:
             x = x + self.keys.offsets_for(weights, bones)
+        if self.space is not None:
+            x = self.space.local(x)
         return _finite_positions(x)
 
 
