@@ -34,6 +34,30 @@ def check_bindable(obj):
     if why:
         raise BindError(f"'{obj.name}' is {why}: there is nothing to bind (binding it would "
                         "move it twice)")
+    copies = copies_before_rig(obj, arm) if arm is not None else None
+    if copies is not None:
+        kind = COPYING_MODIFIERS[copies.type]
+        raise BindError(
+            f"'{obj.name}' has {kind} modifier '{copies.name}' before its Armature modifier: "
+            "Blender deforms the copies it makes by their own bones, but Simplex Deform moves "
+            "the mesh's own vertices, and the copies would repeat their pose. Apply "
+            f"'{copies.name}' to bind every copy, or move it below the Armature modifier")
+
+
+# Modifiers that copy the mesh: above the rig's Armature modifier each copy follows its own
+# bones (a mirrored half its side's); above the output modifier it would repeat the mesh's pose.
+COPYING_MODIFIERS = {"MIRROR": "a Mirror", "ARRAY": "an Array"}
+
+
+def copies_before_rig(obj, armature):
+    """The first enabled modifier that copies the mesh above obj's Armature modifier of
+    `armature`, or None."""
+    for mod in obj.modifiers:
+        if mod.type == "ARMATURE" and mod.object == armature:
+            return None
+        if mod.type in COPYING_MODIFIERS and (mod.show_viewport or mod.show_render):
+            return mod
+    return None
 
 
 DISPLAY_SHAPE = "a bone display shape"  # why such a mesh is left alone (left_out_lines)

@@ -188,3 +188,20 @@ def test_a_nan_vertex_is_a_clear_error(empty_scene):
     cyl.data.vertices[0].co = (float("nan"), 0.0, 0.0)
     cyl.simplex_deform.armature = arm
     _fails(cyl, "NaN or infinite")
+
+
+@pytest.mark.parametrize("kind", ["MIRROR", "ARRAY"])
+def test_a_mirror_before_the_armature_modifier_says_to_apply_it(empty_scene, kind):
+    """A half character mirrored live above its Armature modifier: Blender deforms the mirrored
+    half by its own bones, the bind would make it repeat this half's pose (a cylinder's copy
+    bent the other way, 1.2 of its 2.0 length off Blender's). Refused, naming the modifier;
+    below the Armature modifier it copies the posed mesh in Blender too, and binds."""
+    cyl, arm = cylinder_rig()
+    cyl.modifiers.new("Armature", "ARMATURE").object = arm
+    copies = cyl.modifiers.new("Copies", kind)
+    cyl.modifiers.move(1, 0)
+    cyl.simplex_deform.armature = arm
+    _fails(cyl, "modifier 'Copies' before its Armature modifier.*Apply 'Copies'")
+    cyl.modifiers.move(0, 1)
+    assert [m.type for m in cyl.modifiers] == ["ARMATURE", kind] and copies.show_viewport
+    assert bind(cyl) == {"FINISHED"}
