@@ -34,6 +34,13 @@ def check_bindable(obj):
     if why:
         raise BindError(f"'{obj.name}' is {why}: there is nothing to bind (binding it would "
                         "move it twice)")
+    sharing = bound_sharing_mesh(obj)
+    if sharing is not None:
+        raise BindError(
+            f"'{obj.name}' shares its mesh data '{obj.data.name}' with '{sharing.name}', which "
+            "is bound: a bound mesh keeps its posed positions on its mesh data, so one would "
+            "show the other's. Give it its own (Object > Relations > Make Single User > Object "
+            "& Data) and bind again")
     copies = copies_before_rig(obj, arm) if arm is not None else None
     if copies is not None:
         kind = COPYING_MODIFIERS[copies.type]
@@ -42,6 +49,14 @@ def check_bindable(obj):
             "Blender deforms the copies it makes by their own bones, but Simplex Deform moves "
             "the mesh's own vertices, and the copies would repeat their pose. Apply "
             f"'{copies.name}' to bind every copy, or move it below the Armature modifier")
+
+
+def bound_sharing_mesh(obj):
+    """Another bound object using obj's mesh data (a linked duplicate), or None."""
+    import bpy
+
+    return next((o for o in bpy.data.objects if o is not obj and o.data is obj.data and
+                 o.type == "MESH" and o.simplex_deform.is_bound), None)
 
 
 # Modifiers that copy the mesh: above the rig's Armature modifier each copy follows its own

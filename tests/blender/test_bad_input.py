@@ -205,3 +205,25 @@ def test_a_mirror_before_the_armature_modifier_says_to_apply_it(empty_scene, kin
     cyl.modifiers.move(0, 1)
     assert [m.type for m in cyl.modifiers] == ["ARMATURE", kind] and copies.show_viewport
     assert bind(cyl) == {"FINISHED"}
+
+
+def test_a_linked_duplicate_of_a_bound_mesh_says_to_make_it_single_user(empty_scene):
+    """Two objects sharing one mesh: the posed positions live on the mesh data, so the second
+    bind would make each show the other's pose (CesiumMan's linked duplicate on a second
+    armature came out 13.9% of its size from Blender's result). Refused; the first stays as it
+    was, and a copy with its own mesh binds."""
+    cyl, arm = cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    _bend(arm)
+    posed = evaluated_positions(cyl)
+    twin = cyl.copy()
+    twin.simplex_deform.is_bound = False
+    for mod in [m for m in twin.modifiers if m.type == "NODES"]:
+        twin.modifiers.remove(mod)
+    bpy.context.scene.collection.objects.link(twin)
+    twin.location = (2.0, 0.0, 0.0)
+    _fails(twin, "shares its mesh data 'Cylinder' with 'Cylinder', which is bound.*Make Single")
+    bpy.context.view_layer.update()
+    assert np.array_equal(evaluated_positions(cyl), posed)
+    twin.data = cyl.data.copy()
+    assert bind(twin) == {"FINISHED"}
