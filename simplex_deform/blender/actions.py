@@ -109,6 +109,7 @@ class BindSummary:
     rig_exact: bool = False  # Blender's Armature modifier gives exactly this result
     solve_vertices: int = 0  # the decimated copy's vertices (0: every vertex is solved)
     vertices: int = 0  # the mesh's own, seams merged
+    unread: list = field(default_factory=list)  # the rig's modifier settings bind does not read
 
     def line(self):
         pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
@@ -123,11 +124,33 @@ class BindSummary:
         if self.rig_exact:
             text += ("; every piece moves with one bone and weighs on it alone: Blender's "
                      "Armature modifier gives exactly this, so it stays on")
+        for note in self.unread:
+            text += f"; {note}"
         if self.unused_bones:
             shown = ", ".join(self.unused_bones[:8])
             more = f" and {len(self.unused_bones) - 8} more" if len(self.unused_bones) > 8 else ""
             text += f"; bones owning no face (no effect): {shown}{more}"
         return text
+
+
+def unread_modifier_settings(obj, armature):
+    """What obj's Armature modifiers of `armature` do that bind does not read, one line each:
+    a vertex group limiting the armature to part of the mesh, bone envelopes instead of vertex
+    groups (Blender's own result there differs from the bound one)."""
+    notes = []
+    for mod in obj.modifiers:
+        if mod.type != "ARMATURE" or mod.object != armature:
+            continue
+        if mod.vertex_group:
+            notes.append(f"its Armature modifier '{mod.name}' limits the armature to vertex "
+                         f"group '{mod.vertex_group}'"
+                         + (" (inverted)" if mod.invert_vertex_group else "")
+                         + ", which bind does not read: the whole mesh follows its bones")
+        if mod.use_bone_envelopes:
+            notes.append(f"its Armature modifier '{mod.name}' uses bone envelopes, which "
+                         "bind does not read: faces follow their owners (vertex groups, else "
+                         "the mesh's shape)")
+    return notes
 
 
 def bind_object(obj, progress=None, record_rest=False):
@@ -141,6 +164,8 @@ def bind_object(obj, progress=None, record_rest=False):
         s.bind_adopted_armature = True
     arm = s.armature
     summary = BindSummary(obj.name)
+    if arm is not None:
+        summary.unread = unread_modifier_settings(obj, arm)
     mesh = inputs.read_mesh(obj)  # read once for ownership, the bind and the skeleton
     rig = inputs.read_rig(arm) if arm is not None else None
     mesh_rig = inputs.mesh_rig(obj, arm, mesh.vertices, rig) if rig and rig.names else None

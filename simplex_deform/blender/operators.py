@@ -43,9 +43,11 @@ def _fail(operator, obj, error):
 def _report_summaries(operator, summaries, left_out=()):
     """One INFO line per bound mesh; a warning naming bones that own nothing, once."""
     for summary in summaries:
-        unused = summary.unused_bones
-        summary.unused_bones = []
+        unused, unread = summary.unused_bones, summary.unread
+        summary.unused_bones, summary.unread = [], []
         operator.report({"INFO"}, summary.line())
+        for note in unread:
+            operator.report({"WARNING"}, f"'{summary.name}': {note}")
         if unused:
             operator.report({"WARNING"}, f"'{summary.name}': bones owning no face (no effect): "
                                          f"{', '.join(unused[:8])}"

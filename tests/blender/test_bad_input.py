@@ -227,3 +227,31 @@ def test_a_linked_duplicate_of_a_bound_mesh_says_to_make_it_single_user(empty_sc
     assert np.array_equal(evaluated_positions(cyl), posed)
     twin.data = cyl.data.copy()
     assert bind(twin) == {"FINISHED"}
+
+
+@pytest.mark.parametrize("setting", ["vertex_group", "envelopes"])
+def test_armature_modifier_settings_bind_does_not_read_are_named(extension, empty_scene,
+                                                                 setting):
+    """The Armature modifier limited to a vertex group, or using bone envelopes: Blender's own
+    result differs from the bound one (the cylinder's unmasked part 0.37 of its 2.0 length off
+    it), so the bind's line says what it did not read."""
+    import importlib
+
+    actions = importlib.import_module(extension.__name__ + ".simplex_deform.blender.actions")
+    cyl, arm = cylinder_rig()
+    mod = cyl.modifiers.new("Rig", "ARMATURE")
+    mod.object = arm
+    if setting == "vertex_group":
+        cyl.vertex_groups.new(name="Tip")
+        mod.vertex_group, mod.invert_vertex_group = "Tip", True
+        expected = "'Rig' limits the armature to vertex group 'Tip' (inverted), which bind"
+    else:
+        mod.use_bone_envelopes = True
+        expected = "'Rig' uses bone envelopes, which bind does not read"
+    cyl.simplex_deform.armature = arm
+    summary = actions.bind(cyl)
+    assert len(summary.unread) == 1 and expected in summary.unread[0]
+    assert expected in summary.line()
+    plain = cylinder_rig()[0]
+    plain.simplex_deform.armature = arm
+    assert actions.bind(plain).unread == []
