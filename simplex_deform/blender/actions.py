@@ -29,6 +29,17 @@ def check_bindable(obj):
                         "saved in Edit Mode opens in it: switch to Object Mode and save it)")
     if len(obj.data.polygons) == 0:
         raise BindError(f"'{obj.name}' has no faces to deform")
+    linked = library_part(obj)
+    local = "Object > Relations > Make Local > Selected Objects and Data"
+    if linked and obj.simplex_deform.is_bound:
+        raise BindError(f"'{obj.name}': {linked}: it plays its rig's own Armature modifier here "
+                        "(Simplex Deform writes the posed positions on its mesh, which cannot "
+                        f"be changed here). Make the object and its mesh local ({local}) to "
+                        "play Simplex Deform's")
+    if linked:
+        raise BindError(f"'{obj.name}': {linked}, and bind stores the faces' owners and the "
+                        "posed positions on the object and its mesh, which cannot be changed "
+                        f"here. Make them local ({local}), or bind in the library's own file")
     arm = obj.simplex_deform.armature
     why = moves_with_rig(obj, arm) if arm is not None else None
     if why:
@@ -72,6 +83,16 @@ def copies_before_rig(obj, armature):
             return None
         if mod.type in COPYING_MODIFIERS and (mod.show_viewport or mod.show_render):
             return mod
+    return None
+
+
+def library_part(obj):
+    """Why obj or its mesh comes from a library (linked, or a library override), else None."""
+    for what, block in (("the object", obj), (f"its mesh '{obj.data.name}'", obj.data)):
+        if block.library is not None:
+            return f"{what} is linked from '{block.library.filepath}'"
+        if block.override_library is not None:
+            return f"{what} is a library override"
     return None
 
 
