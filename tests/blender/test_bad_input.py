@@ -257,20 +257,24 @@ def test_armature_modifier_settings_bind_does_not_read_are_named(extension, empt
     assert actions.bind(plain).unread == []
 
 
-@pytest.mark.parametrize("how", ["linked", "override"])
-def test_a_mesh_from_a_library_says_to_make_it_local(empty_scene, tmp_path, how):
-    """Linked from another file, or a library override of it: its mesh cannot take the owners
-    and positions a bind stores (before: an error about the owner array, or a Python
-    traceback from the override's bone table). A clear message, nothing changed."""
-    cyl, arm = cylinder_rig()
-    path = str(tmp_path / "library.blend")
+def _linked_into_a_new_file(path):
+    """Save the scene as `path`, then link its Cylinder and Rig into an empty file."""
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.read_homefile(use_empty=True)
     with bpy.data.libraries.load(path, link=True) as (_, linked):
         linked.objects = ["Cylinder", "Rig"]
     for obj in linked.objects:
         bpy.context.scene.collection.objects.link(obj)
-    cyl, arm = bpy.data.objects["Cylinder"], bpy.data.objects["Rig"]
+    return bpy.data.objects["Cylinder"], bpy.data.objects["Rig"]
+
+
+@pytest.mark.parametrize("how", ["linked", "override"])
+def test_a_mesh_from_a_library_says_to_make_it_local(empty_scene, tmp_path, how):
+    """Linked from another file, or a library override of it: its mesh cannot take the owners
+    and positions a bind stores (before: an error about the owner array, or a Python
+    traceback from the override's bone table). A clear message, nothing changed."""
+    cylinder_rig()
+    cyl, arm = _linked_into_a_new_file(str(tmp_path / "library.blend"))
     if how == "override":
         arm = arm.override_create(remap_local_usages=True)
         cyl = cyl.override_create(remap_local_usages=True)
@@ -292,15 +296,8 @@ def test_a_bound_mesh_linked_into_another_file_plays_its_rig_and_says_why(empty_
         group.add([v.index for v in cyl.data.vertices if (v.co.z < 1.0) == low], 1.0, "REPLACE")
     cyl.modifiers.new("Armature", "ARMATURE").object = arm
     assert bind(cyl, arm) == {"FINISHED"}
-    path = str(tmp_path / "character.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    bpy.ops.wm.read_homefile(use_empty=True)
-    with bpy.data.libraries.load(path, link=True) as (_, linked):
-        linked.objects = ["Cylinder", "Rig"]
-    for obj in linked.objects:
-        bpy.context.scene.collection.objects.link(obj)
+    cyl, _ = _linked_into_a_new_file(str(tmp_path / "character.blend"))
     bpy.context.scene.frame_set(2)
-    cyl = bpy.data.objects["Cylinder"]
     assert "plays its rig's own Armature modifier here" in cyl.simplex_deform.last_error
     assert "Make the object and its mesh local" in cyl.simplex_deform.last_error
     assert [(m.type, m.show_viewport) for m in cyl.modifiers][0] == ("ARMATURE", True)
