@@ -66,7 +66,7 @@ def bound_sharing_mesh(obj):
     """Another bound object using obj's mesh data (a linked duplicate), or None."""
     import bpy
 
-    return next((o for o in bpy.data.objects if o is not obj and o.data is obj.data and
+    return next((o for o in bpy.data.objects if o != obj and o.data == obj.data and
                  o.type == "MESH" and o.simplex_deform.is_bound), None)
 
 

@@ -82,14 +82,15 @@ def mesh_rig(obj, armature, points, rig=None, weights_hint=True, weights=None):
     rig = rig or read_rig(armature)
     mesh_world, armature_world = armature_io.world_matrix(obj), armature_io.world_matrix(armature)
     to_mesh = skel.space_map(mesh_world, armature_world)
-    found = MeshRig(rig.names, None, None, solve_space(mesh_world, armature_world))
+    space = solve_space(mesh_world, armature_world)
+    place = (lambda x: x) if space is None else space.points
     hint = ~_empty_groups(obj, rig.names, weights) if weights_hint else None
-    found.skeleton, found.active = skel.skeleton_from_joints(
-        found.points(skel.apply_transform(to_mesh, rig.heads)),
-        found.points(skel.apply_transform(to_mesh, rig.tails)),
-        rig.parents, points=None if points is None else found.points(points), active=hint,
+    skeleton, active = skel.skeleton_from_joints(
+        place(skel.apply_transform(to_mesh, rig.heads)),
+        place(skel.apply_transform(to_mesh, rig.tails)),
+        rig.parents, points=None if points is None else place(points), active=hint,
     )
-    return found
+    return MeshRig(rig.names, skeleton, active, space)
 
 
 def _empty_groups(obj, names, weights=None):
