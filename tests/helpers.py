@@ -1,4 +1,4 @@
-"""Test helpers: poses and rigid motions."""
+"""Test helpers: poses, rigid motions and procedural creatures' rigs."""
 
 import numpy as np
 
@@ -19,6 +19,21 @@ def joint_rotation(count, bone, axis, degrees, pivot):
         transforms[b, :, :3] = r
         transforms[b, :, 3] = pivot - r @ pivot
     return transforms
+
+
+def creature_owner(creature):
+    """Each triangle's owner from the creature's weights: the bone weighing most on its corners."""
+    return np.argmax(creature.weights[creature.triangles].sum(axis=1), axis=1)
+
+
+def rigid_placement(creature, transforms):
+    """The vertices the creature's rig gives wholly to one bone (weight > 0.99), and where that
+    bone's map (transforms (B, 3, 4)) puts them."""
+    rigid = creature.weights.max(axis=1) > 0.99
+    bone = np.argmax(creature.weights[rigid], axis=1)
+    placed = np.einsum("kij,kj->ki", transforms[bone, :, :3], creature.vertices[rigid]) + \
+        transforms[bone, :, 3]
+    return rigid, placed
 
 
 def random_rigid(rng, scale=1.0):

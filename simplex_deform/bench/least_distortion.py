@@ -28,7 +28,7 @@ def jacobian_operator(rest, triangles):
     """Sparse (2m, n) G with G @ x the columns of each face's Jacobian (m, 2, 3) in an
     orthonormal frame of its rest triangle (as metrics.distortion), the faces' rest areas, and
     those frames (m, 3, 2)."""
-    frame, upper = np.linalg.qr(metrics._frame_edges(rest, triangles))
+    frame, upper = np.linalg.qr(metrics.frame_edges(rest, triangles))
     inverse = np.linalg.inv(upper)  # J = E1 @ inverse, E1 the deformed edges
     m = len(triangles)
     rows, cols, vals = [], [], []

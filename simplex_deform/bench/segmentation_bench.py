@@ -70,15 +70,16 @@ def measure_rig(path, mesh=None, weights=True):
     if not weights:
         obj.vertex_groups.clear()
     r = inputs.mesh_rig(obj, arm, m.vertices)
+    vertices = r.points(m.vertices)  # where the skeleton is (as ownership.compute)
     corners, starts, totals = m.polygons
     tris, tri_face = triangulate_polygons(corners, starts, totals)
     t0 = time.perf_counter()
-    owner, report = seg.segment(m.vertices, m.polygons, r.skeleton, active=r.active,
-                                crossings=raycast.crossing_counter(m.vertices, tris))
+    owner, report = seg.segment(vertices, m.polygons, r.skeleton, active=r.active,
+                                crossings=raycast.crossing_counter(vertices, tris))
     seconds = time.perf_counter() - t0
     orig_corners = mesh_io.polygons(obj.data)[0]
     reference, tied = weight_owner(reference_weights, orig_corners, starts, totals)
-    _, areas = seg.face_centroids_and_areas(m.vertices, tris, tri_face, len(starts))
+    _, areas = seg.face_centroids_and_areas(vertices, tris, tri_face, len(starts))
     agree, gross = scores(owner, reference, areas, r.skeleton.parents, tied)
     strict = scores(owner, reference, areas, r.skeleton.parents)
     adjacency = seg.face_adjacency(corners, starts, totals, len(starts))
@@ -91,7 +92,7 @@ def measure_rig(path, mesh=None, weights=True):
             "strict": strict, "tied": tied,
             "stray_islands": stray, "seconds": seconds, "report": report,
             "owner": owner, "reference": reference, "obj": obj.name,
-            "skeleton": r.skeleton, "active_mask": r.active, "vertices": m.vertices,
+            "skeleton": r.skeleton, "active_mask": r.active, "vertices": vertices,
             "polygons": m.polygons, "areas": areas}
 
 

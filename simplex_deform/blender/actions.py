@@ -222,7 +222,8 @@ def bind_object(obj, progress=None, record_rest=False):
         skeleton = mesh_rig.skeleton
     # Solved where the rig's bones turn rigidly (an unapplied non-uniform scale undone).
     space = mesh_rig.space if skeleton is not None else None
-    vertices = bound.mesh.vertices if space is None else space.points(bound.mesh.vertices)
+    vertices = mesh_rig.points(bound.mesh.vertices) if skeleton is not None else \
+        bound.mesh.vertices
     dim = 3 if s.force_3d or not is_planar_xy(vertices) else 2
     deformer = bind_decimated(
         vertices, bound.mesh.polygons, owner, skeleton, decimate, s.solve_vertices,

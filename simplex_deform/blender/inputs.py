@@ -69,7 +69,11 @@ class MeshRig:
 
     def points(self, local):
         """The mesh's local points (n, 3) in the skeleton's space."""
-        return local if self.space is None else self.space.points(local)
+        return _in_space(self.space, local)
+
+
+def _in_space(space, local):
+    return local if space is None else space.points(local)
 
 
 def mesh_rig(obj, armature, points, rig=None, weights_hint=True, weights=None):
@@ -83,12 +87,11 @@ def mesh_rig(obj, armature, points, rig=None, weights_hint=True, weights=None):
     mesh_world, armature_world = armature_io.world_matrix(obj), armature_io.world_matrix(armature)
     to_mesh = skel.space_map(mesh_world, armature_world)
     space = solve_space(mesh_world, armature_world)
-    place = (lambda x: x) if space is None else space.points
     hint = ~_empty_groups(obj, rig.names, weights) if weights_hint else None
     skeleton, active = skel.skeleton_from_joints(
-        place(skel.apply_transform(to_mesh, rig.heads)),
-        place(skel.apply_transform(to_mesh, rig.tails)),
-        rig.parents, points=None if points is None else place(points), active=hint,
+        _in_space(space, skel.apply_transform(to_mesh, rig.heads)),
+        _in_space(space, skel.apply_transform(to_mesh, rig.tails)),
+        rig.parents, points=None if points is None else _in_space(space, points), active=hint,
     )
     return MeshRig(rig.names, skeleton, active, space)
 

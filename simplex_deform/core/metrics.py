@@ -23,8 +23,8 @@ def area_ratios(rest, deformed, triangles):
 
 def distortion(rest, deformed, triangles):
     """Area-weighted mean of (s1-1)^2 + (s2-1)^2 over the per-triangle Jacobians."""
-    e0 = _frame_edges(rest, triangles)
-    e1 = _frame_edges(deformed, triangles)
+    e0 = frame_edges(rest, triangles)
+    e1 = frame_edges(deformed, triangles)
     # Express the deformed edges in an orthonormal frame of the rest triangle: J = E1 E0^+.
     q, r = np.linalg.qr(e0)  # e0 (m, 3, 2): columns the two rest edges
     jac = e1 @ np.linalg.inv(r) @ np.swapaxes(q, 1, 2) @ q  # (m, 3, 2) in the rest frame
@@ -34,7 +34,8 @@ def distortion(rest, deformed, triangles):
     return float((per_face * area).sum() / area.sum())
 
 
-def _frame_edges(v, triangles):
+def frame_edges(v, triangles):
+    """(m, 3, 2) each triangle's two edges from its first corner, as columns."""
     u = v[triangles]
     return np.stack([u[:, 1] - u[:, 0], u[:, 2] - u[:, 0]], axis=2)
 

@@ -9,21 +9,20 @@ from simplex_deform.bench.quality_bench import DEFAULTS, SD_VARIANTS
 from simplex_deform.core import metrics, shapes
 from simplex_deform.core.deformer import bind
 
+from helpers import creature_owner, rigid_placement
+
 
 def _against_lbs(creature, pose):
     """(folds, distortion) of the defaults and of LBS, and how far the vertices the rig gives
     wholly to one bone lie from its placement, for the defaults and for the rest mesh, over
     the mesh's size."""
     c = creature
-    owner = np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)
+    owner = creature_owner(c)
     transforms = shapes.pose_transforms(c.skeleton, c.names, c.poses[pose])
     ours = bind(c.vertices, c.triangles, owner, c.skeleton, **SD_VARIANTS[DEFAULTS]) \
         .deform(transforms)
     lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
-    rigid = c.weights.max(axis=1) > 0.99
-    bone = np.argmax(c.weights[rigid], axis=1)
-    placed = np.einsum("kij,kj->ki", transforms[bone, :, :3], c.vertices[rigid]) + \
-        transforms[bone, :, 3]
+    rigid, placed = rigid_placement(c, transforms)
     size = np.linalg.norm(np.ptp(c.vertices, axis=0))
     off = [np.linalg.norm(x[rigid] - placed, axis=1).mean() / size for x in (ours, c.vertices)]
     return {name: (metrics.fold_overs(c.vertices, x, c.triangles),

@@ -15,7 +15,7 @@ from simplex_deform.core.targets import (
     DEFAULT_JOINT_BLEND,
 )
 
-from helpers import joint_rotation
+from helpers import creature_owner, joint_rotation, rigid_placement
 
 BANDS = dict(twist=True, joint_blend=DEFAULT_JOINT_BLEND, band="limb", blend_map="face",
              bend_stretch=DEFAULT_BEND_STRETCH, bend_volume=DEFAULT_BEND_VOLUME)
@@ -67,12 +67,9 @@ def test_the_stocky_biped_sits_on_its_bones():
     9.6% of its size off its bones, its legs one S (README, A second held-out study). Held at
     its joints, the legs bend at the hip and the knee: under half of that, and no fold."""
     c = shapes.biped()
-    owner = np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)
+    owner = creature_owner(c)
     transforms = shapes.pose_transforms(c.skeleton, c.names, c.poses["sit: hips 90°, knees 90°"])
-    rigid = c.weights.max(axis=1) > 0.99
-    bone = np.argmax(c.weights[rigid], axis=1)
-    placed = np.einsum("kij,kj->ki", transforms[bone, :, :3], c.vertices[rigid]) + \
-        transforms[bone, :, 3]
+    rigid, placed = rigid_placement(c, transforms)
     size = np.linalg.norm(np.ptp(c.vertices, axis=0))
     off = {}
     for follow in (0.0, DEFAULT_JOINT_FOLLOW):

@@ -18,7 +18,7 @@ from simplex_deform.core.targets import (
     DEFAULT_TWIST,
 )
 
-from helpers import joint_rotation
+from helpers import creature_owner, joint_rotation, rigid_placement
 
 DEFAULTS = dict(twist=DEFAULT_TWIST, joint_blend=DEFAULT_JOINT_BLEND, band="limb",
                 blend_map="face", bend_stretch=DEFAULT_BEND_STRETCH,
@@ -29,7 +29,7 @@ X = (1.0, 0.0, 0.0)
 @pytest.fixture(scope="module")
 def quadruped():
     c = shapes.quadruped()
-    owner = np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)  # the rig's weights
+    owner = creature_owner(c)  # the rig's weights
     return c, owner, bind(c.vertices, c.triangles, owner, c.skeleton, **DEFAULTS)
 
 
@@ -200,10 +200,7 @@ def test_bone_follow_holds_a_body_on_its_bones_at_a_branching_joint(quadruped):
     c, owner, ours = quadruped
     transforms = shapes.pose_transforms(c.skeleton, c.names, POSES["branching joint 90°"])
     lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
-    rigid = c.weights.max(axis=1) > 0.99
-    bone = np.argmax(c.weights[rigid], axis=1)
-    placed = np.einsum("kij,kj->ki", transforms[bone, :, :3], c.vertices[rigid]) + \
-        transforms[bone, :, 3]
+    rigid, placed = rigid_placement(c, transforms)
     options = {**DEFAULTS, "joint_follow": 0.0}
     bands = bind(c.vertices, c.triangles, owner, c.skeleton, **options)
     followed = bind(c.vertices, c.triangles, owner, c.skeleton, **options, bone_follow=100.0)
@@ -403,7 +400,7 @@ def test_a_finger_curled_at_every_joint_folds_no_more_than_lbs(pose):
     phalanx, so the bend stretch keeps the squeeze floor over their sum (with the floor per
     joint only the fist folded 28 edges where LBS folds none)."""
     c = shapes.finger()
-    owner = np.argmax(c.weights[c.triangles].sum(axis=1), axis=1)
+    owner = creature_owner(c)
     transforms = shapes.pose_transforms(c.skeleton, c.names, c.poses[pose])
     lbs = shapes.linear_blend(c.vertices, c.weights, transforms)
     x = bind(c.vertices, c.triangles, owner, c.skeleton, **DEFAULTS).deform(transforms)
