@@ -41,6 +41,8 @@ def check_bindable(obj):
                         "posed positions on the object and its mesh, which cannot be changed "
                         f"here. Make them local ({local}), or bind in the library's own file")
     arm = obj.simplex_deform.armature
+    if arm is None and obj.parent is not None and obj.parent.type == "ARMATURE":
+        arm = obj.parent  # a part parented to a bone, before an armature is chosen
     why = moves_with_rig(obj, arm) if arm is not None else None
     if why:
         raise BindError(f"'{obj.name}' is {why}: there is nothing to bind (binding it would "
@@ -131,6 +133,7 @@ class BindSummary:
     solve_vertices: int = 0  # the decimated copy's vertices (0: every vertex is solved)
     vertices: int = 0  # the mesh's own, seams merged
     unread: list = field(default_factory=list)  # the rig's modifier settings bind does not read
+    renamed: list = field(default_factory=list)  # (old, new) bone names the owners followed
 
     def line(self):
         pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
@@ -142,16 +145,23 @@ class BindSummary:
                      "vertices (Solve Vertices)")
         if self.ownership:
             text += f"; owners: {self.ownership}"
+        for old, new in self.renamed:
+            text += f"; bone '{old}' is now '{new}': its faces follow it"
         if self.rig_exact:
             text += ("; every piece moves with one bone and weighs on it alone: Blender's "
                      "Armature modifier gives exactly this, so it stays on")
         for note in self.unread:
             text += f"; {note}"
         if self.unused_bones:
-            shown = ", ".join(self.unused_bones[:8])
-            more = f" and {len(self.unused_bones) - 8} more" if len(self.unused_bones) > 8 else ""
-            text += f"; bones owning no face (no effect): {shown}{more}"
+            text += f"; {unused_bones_text(self.unused_bones)}"
         return text
+
+
+def unused_bones_text(names):
+    """The note on bones weighted on a mesh that own none of its faces."""
+    more = f" and {len(names) - 8} more" if len(names) > 8 else ""
+    return (f"bones weighted here but owning no face (their weights have no effect): "
+            f"{', '.join(names[:8])}{more}")
 
 
 def unread_modifier_settings(obj, armature):
@@ -190,13 +200,22 @@ def bind_object(obj, progress=None, record_rest=False):
     mesh = inputs.read_mesh(obj)  # read once for ownership, the bind and the skeleton
     rig = inputs.read_rig(arm) if arm is not None else None
     mesh_rig = inputs.mesh_rig(obj, arm, mesh.vertices, rig) if rig and rig.names else None
-    if arm is not None and not ownership.has_ownership(obj):
+    summary.renamed = ownership.follow_renames(obj, rig)
+    owned = ownership.has_ownership(obj)
+    # Owners computed from another Ownership source than the one set now (the setting changed
+    # since Segment) are computed again; faces assigned by hand keep their bone.
+    changed = owned and s.owners_source not in ("", s.ownership)
+    if arm is not None and (not owned or changed):
         say(0.0, "owners")
+        was = s.owners_source
         report = ownership.assign(obj, arm, s.ownership, s.delta,
                                   lambda f, text: say(0.3 * f, text), mesh=mesh, rig=rig,
                                   mesh_rig=mesh_rig)
-        s.bind_added_ownership = True
+        s.bind_added_ownership = s.bind_added_ownership or not owned
         summary.ownership = report.summary()
+        if changed:
+            summary.ownership += (f" (computed again: Ownership is {s.ownership.title()}, the "
+                                  f"stored owners were from {was.title()})")
     say(0.3, "reading")
     bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
     if arm is None and not bound.targets:
@@ -220,6 +239,8 @@ def bind_object(obj, progress=None, record_rest=False):
         elif completed:
             bound = inputs.read_bind_inputs(obj, record_rest, mesh, rig)
         skeleton = mesh_rig.skeleton
+        owning = {names[b] for b in np.unique(owner[owner >= 0])}
+        summary.renamed = [(a, b) for a, b in summary.renamed if b in owning]
     # Solved where the rig's bones turn rigidly (an unapplied non-uniform scale undone).
     space = mesh_rig.space if skeleton is not None else None
     vertices = mesh_rig.points(bound.mesh.vertices) if skeleton is not None else \
@@ -256,7 +277,10 @@ def bind_object(obj, progress=None, record_rest=False):
     summary.seconds = time.perf_counter() - t0
     summary.path, summary.pieces, summary.rigid_pieces = r.path, r.pieces, r.rigid_pieces
     summary.solve_vertices, summary.vertices = r.solve_vertices, len(bound.mesh.vertices)
-    summary.unused_bones = [names[b] for b in r.unused_bones]
+    # Bones that own no face are worth a word where this mesh's weights use them (their weight
+    # is then not followed), not on a mesh made for other bones (an eye, a hair card).
+    summary.unused_bones = [names[b] for b in r.unused_bones
+                            if mesh_rig is not None and mesh_rig.weighted[b]]
     s.is_bound = True
     s.status_faces, s.status_bones = summary.faces, summary.bones
     s.status_solve_vertices = summary.solve_vertices
@@ -364,6 +388,17 @@ def disable_armature_modifiers(obj):
     s.disabled_modifiers = "\t".join(previous + [n for n in names if n not in previous])
 
 
+def _bones_gone(binding):
+    """Whether a bone the binding reads is no longer in its armature (renamed or deleted)."""
+    import bpy
+
+    arm = bpy.data.objects.get(binding.armature) if binding.armature is not None else None
+    if arm is None or arm.type != "ARMATURE":
+        return False  # read_pose says the armature is gone
+    bones = arm.pose.bones
+    return any(name not in bones for name in binding.bone_names)
+
+
 def solve(objects, depsgraph=None):
     """Deform bound meshes for the current pose and write their output: per armature one pose
     read and one core call (core.binding.deform_all), one write per mesh. Failures go to each
@@ -377,6 +412,9 @@ def solve(objects, depsgraph=None):
             # is caught on leaving it): the binding is stale, bind again (registry.refresh).
             registry.refresh(obj, ())
             b = registry.get(obj)
+            if b is not None and _bones_gone(b):
+                registry.forget(obj.name_full)  # renamed (bind follows it) or deleted
+                b = None
             if b is None:
                 bind_object(obj)
                 b = registry.get(obj)

@@ -66,6 +66,7 @@ class MeshRig:
     skeleton: skel.Skeleton  # segments in the solve's space (the mesh's local space, or `space`)
     active: np.ndarray  # (B,) bones that may own faces
     space: SolveSpace | None = None  # where an unapplied non-uniform scale is undone
+    weighted: np.ndarray | None = None  # (B,) bones whose vertex group here holds weight
 
     def points(self, local):
         """The mesh's local points (n, 3) in the skeleton's space."""
@@ -87,24 +88,25 @@ def mesh_rig(obj, armature, points, rig=None, weights_hint=True, weights=None):
     mesh_world, armature_world = armature_io.world_matrix(obj), armature_io.world_matrix(armature)
     to_mesh = skel.space_map(mesh_world, armature_world)
     space = solve_space(mesh_world, armature_world)
-    hint = ~_empty_groups(obj, rig.names, weights) if weights_hint else None
+    present, weighted = _group_weights(obj, rig.names, weights)
+    hint = ~(present & ~weighted) if weights_hint else None
     skeleton, active = skel.skeleton_from_joints(
         _in_space(space, skel.apply_transform(to_mesh, rig.heads)),
         _in_space(space, skel.apply_transform(to_mesh, rig.tails)),
         rig.parents, points=None if points is None else _in_space(space, points), active=hint,
     )
-    return MeshRig(rig.names, skeleton, active, space)
+    return MeshRig(rig.names, skeleton, active, space, weighted)
 
 
-def _empty_groups(obj, names, weights=None):
+def _group_weights(obj, names, weights=None):
+    """(B,) whether each bone has a vertex group on obj, and whether it holds weight."""
     groups = {g.name for g in obj.vertex_groups}
-    present = np.array([n in groups for n in names])
-    if not present.any():
-        return np.zeros(len(names), bool)
+    present = np.array([n in groups for n in names], dtype=bool)
+    if not present.any() or not len(obj.data.vertices):
+        return present, np.zeros(len(names), bool)
     if weights is None:
         weights = mesh_io.vertex_group_weights(obj, names)
-    weighted = weights.max(axis=0) > 0
-    return present & ~weighted
+    return present, present & (weights.max(axis=0) > 0)
 
 
 @dataclass
@@ -309,7 +311,8 @@ def read_pose(armature_name, names, depsgraph=None):
     missing = [n for n in names if n not in arm.pose.bones]
     if missing:
         raise BindError(f"bone '{missing[0]}' of armature '{arm.name}' was renamed or deleted: "
-                        "rename it back, or bind again")
+                        "bind again (it follows a renamed bone), or run Segment again if the "
+                        "bone was deleted")
     arm = _evaluated(arm, depsgraph)
     matrices = armature_io.pose_matrices(arm, names)
     broken = ~np.isfinite(matrices).all(axis=(1, 2))

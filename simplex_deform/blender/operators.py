@@ -49,10 +49,7 @@ def _report_summaries(operator, summaries, left_out=()):
         for note in unread:
             operator.report({"WARNING"}, f"'{summary.name}': {note}")
         if unused:
-            operator.report({"WARNING"}, f"'{summary.name}': bones owning no face (no effect): "
-                                         f"{', '.join(unused[:8])}"
-                                         + (f" and {len(unused) - 8} more" if len(unused) > 8
-                                            else ""))
+            operator.report({"WARNING"}, f"'{summary.name}': {actions.unused_bones_text(unused)}")
     for line in actions.left_out_lines(left_out):
         operator.report({"INFO"}, line)
 

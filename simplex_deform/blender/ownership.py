@@ -74,14 +74,50 @@ def resolve(values, owned, table, bone_names):
     return owner
 
 
-def store(obj, owner, bone_names):
-    """Write owners (indices into bone_names), mark them assigned, make bone_names the table."""
+def store(obj, owner, bone_names, rig=None):
+    """Write owners (indices into bone_names), mark them assigned, make bone_names the table
+    (with each bone's rest head and tail from `rig`, so a renamed bone is found again)."""
     table = obj.simplex_deform.bones
     table.clear()
-    for name in bone_names:
-        table.add().name = name
+    joints = _joints(rig, bone_names)
+    for name, rest in zip(bone_names, joints, strict=True):
+        item = table.add()
+        item.name = name
+        item.rest = rest
     mesh_io.write_face_int(obj.data, OWNER, owner)
     mesh_io.write_face_bool(obj.data, OWNED, owner >= 0)
+
+
+def _joints(rig, names):
+    """(len(names), 6) each bone's rest head and tail in armature space (zeros: unknown)."""
+    out = np.zeros((len(names), 6))
+    if rig is not None:
+        index = {n: i for i, n in enumerate(rig.names)}
+        for k, name in enumerate(names):
+            if name in index:
+                out[k] = np.concatenate([rig.heads[index[name]], rig.tails[index[name]]])
+    return out
+
+
+def follow_renames(obj, rig):
+    """Rename the entries of obj's bone table whose bone was renamed in `rig` (found by its
+    rest head and tail, ownership.renamed_bones: Blender renames the vertex groups with the
+    bone, the owners follow too). Returns [(old, new)]."""
+    table = obj.simplex_deform.bones
+    if rig is None or not len(table):
+        return []
+    joints = _joints(rig, rig.names)
+    extent = float(np.ptp(joints.reshape(-1, 3), axis=0).max()) if len(joints) else 0.0
+    renamed = core_ownership.renamed_bones(
+        [b.name for b in table], np.array([tuple(b.rest) for b in table]), rig.names, joints,
+        1e-6 * max(extent, 1e-9))
+    index = {n: i for i, n in enumerate(rig.names)}
+    for item in table:
+        if item.name in renamed:
+            item.name = renamed[item.name]
+        if not any(item.rest) and item.name in index:  # a file from before they were kept
+            item.rest = joints[index[item.name]]
+    return sorted(renamed.items())
 
 
 def compute(obj, armature, source="AUTO", delta=0.0, progress=None, mesh=None, rig=None,
@@ -140,6 +176,7 @@ def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=T
     mesh = mesh or inputs.read_mesh(obj)
     rig = rig or inputs.read_rig(armature)
     keep = None
+    follow_renames(obj, rig)
     if keep_locked:
         locked = mesh_io.read_face_bool(obj.data, LOCKED)
         values = mesh_io.read_face_int(obj.data, OWNER)
@@ -149,7 +186,8 @@ def assign(obj, armature, source="AUTO", delta=0.0, progress=None, keep_locked=T
             keep = np.where(locked, previous, -1)
     owner, names, report = compute(obj, armature, source, delta, progress, mesh, rig, keep,
                                    mesh_rig)
-    store(obj, owner, names)
+    store(obj, owner, names, rig)
+    obj.simplex_deform.owners_source = source
     return report
 
 
@@ -166,7 +204,7 @@ def complete_stored(obj, bind_inputs, bone_names):
     owner = core_ownership.spread_to_unowned(owner, adjacency)
     if (owner < 0).any():
         return None, int(missing.sum())  # a whole piece without owner: compute again
-    store(obj, owner, bone_names)
+    store(obj, owner, bone_names, i.rig)
     return owner, int(missing.sum())
 
 

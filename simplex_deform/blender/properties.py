@@ -83,6 +83,9 @@ class SIMPLEX_PG_bone(PropertyGroup):
     """One entry of the bone-name table that the `simplex_bone` face attribute indexes."""
 
     name: StringProperty(name="Bone")
+    # The bone's rest head and tail (armature space) when the owners were stored: a bone
+    # renamed since is found again by them (ownership.follow_renames).
+    rest: FloatVectorProperty(size=6)
 
 
 class SIMPLEX_PG_hook(PropertyGroup):
@@ -256,6 +259,10 @@ class SIMPLEX_PG_settings(PropertyGroup):
     bake_path: StringProperty(name="Point Cache", subtype="FILE_PATH", default="",
                               options=_BLEND_RELATIVE)
     bind_added_ownership: BoolProperty(default=False)  # bind ran segmentation: unbind removes it
+    # The Ownership source the stored owners were computed from ("" in files from before it
+    # was kept): bind computes them again when the setting changed since (hand-assigned
+    # faces keep their bone).
+    owners_source: StringProperty(default="")
     # Bind took the armature from the mesh's Armature modifier: unbind leaves it unset again.
     bind_adopted_armature: BoolProperty(default=False)
     pin_object_rest: FloatVectorProperty(size=16)  # the pin object's world matrix at bind

@@ -97,3 +97,28 @@ def single_bone_weights(weights, vertex_bone):
     nonzero = weights > 0
     return bool((nonzero.sum(axis=1) == 1).all()
                 and (np.argmax(weights, axis=1) == vertex_bone).all())
+
+
+def renamed_bones(old_names, old_joints, names, joints, tolerance):
+    """{old name: new name} for the bones of a stored owner table that are renamed in the rig:
+    an entry whose name is gone, or now names a bone standing elsewhere, is the one bone of
+    the rig whose rest head and tail (`joints` (B, 6)) lie within `tolerance` of the entry's
+    (two bones that swapped names swap back). Entries stored without joints (all zero) are
+    not matched; nor is anything when two entries would land on one bone."""
+    old_joints, joints = np.asarray(old_joints, float), np.asarray(joints, float)
+    index = {n: i for i, n in enumerate(names)}
+    renamed = {}
+    for name, rest in zip(old_names, old_joints, strict=True):
+        if not rest.any():
+            continue
+        i = index.get(name)
+        if i is not None and np.abs(joints[i] - rest).max() <= tolerance:
+            continue  # where it was
+        near = np.flatnonzero(np.abs(joints - rest).max(axis=1) <= tolerance) \
+            if len(joints) else np.zeros(0, np.int64)
+        if len(near) == 1:
+            renamed[name] = names[int(near[0])]
+    kept = [n for n in old_names if n not in renamed]
+    if len(set(renamed.values())) < len(renamed) or set(renamed.values()) & set(kept):
+        return {}
+    return renamed

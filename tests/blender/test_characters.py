@@ -220,10 +220,11 @@ def test_a_bone_parented_mesh_is_refused_not_moved_twice(empty_scene, extension,
     head = bpy.data.objects["Head"]
     assert not head.simplex_deform.is_bound and not any(m.type == "NODES" for m in head.modifiers)
     activate(head)
-    head.simplex_deform.armature = bpy.data.objects["RobotArmature"]
-    with pytest.raises(RuntimeError, match="parented to bone 'Head'"):
-        bpy.ops.simplex_deform.bind()
-    assert not head.simplex_deform.is_bound
+    for armature in (None, bpy.data.objects["RobotArmature"]):  # before one is chosen, too
+        head.simplex_deform.armature = armature
+        with pytest.raises(RuntimeError, match="parented to bone 'Head'"):
+            bpy.ops.simplex_deform.bind()
+        assert not head.simplex_deform.is_bound
 
 
 def test_an_unweighted_loose_piece_is_owned_whole_by_its_nearest_bone(empty_scene, extension):
@@ -295,3 +296,25 @@ def test_bone_display_shapes_are_left_alone_in_one_line(empty_scene, extension):
     assert actions.left_out_lines(left) == [
         "left 'Eye' alone: parented to bone 'b0': it already moves rigidly with it",
         "left 5 bone display shapes alone ('WGT-b0', 'WGT-b1', 'WGT-b2' and 2 more)"]
+
+
+def test_bones_owning_no_face_are_named_only_where_the_mesh_is_weighted_to_them(empty_scene,
+                                                                               extension):
+    """A part weighted to one bone (an eye, a hair card) owns no face of the other bones and
+    says nothing of them; a bone weighted on a mesh whose faces all go to another is named
+    (its weights have no effect)."""
+    from blender_helpers import cylinder_rig
+
+    actions = importlib.import_module(extension.__name__ + ".simplex_deform.blender.actions")
+    cyl, arm = cylinder_rig()
+    cyl.modifiers.new("Armature", "ARMATURE").object = arm
+    lower = cyl.vertex_groups.new(name="lower")
+    lower.add(list(range(len(cyl.data.vertices))), 1.0, "REPLACE")
+    cyl.simplex_deform.armature = arm
+    summary = actions.bind(cyl)
+    assert summary.rig_exact and "no face" not in summary.line()
+    actions.unbind(cyl)
+    upper = cyl.vertex_groups.new(name="upper")  # weighted, but outweighed everywhere
+    upper.add([v.index for v in cyl.data.vertices if v.co.z > 1.5], 0.3, "REPLACE")
+    summary = actions.bind(cyl)
+    assert "owning no face (their weights have no effect): upper" in summary.line()

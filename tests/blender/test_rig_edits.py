@@ -106,3 +106,50 @@ def test_a_face_added_after_bind_takes_its_neighbours_owner(empty_scene):
     # Its new vertex moves with the upper bone, as the vertices around it do.
     moved = evaluated_positions(cyl)[-1] - rest_positions(cyl)[-1]
     assert np.linalg.norm(moved) > 0.2
+
+
+def _bend_upper(arm, angle=0.9):
+    pb = arm.pose.bones[[b.name for b in arm.data.bones][1]]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (angle, 0.0, 0.0)
+    bpy.context.view_layer.update()
+
+
+def test_a_renamed_bone_keeps_its_faces(empty_scene, tmp_path):
+    """Renaming a bound bone (Blender renames its vertex groups too) leaves the deformation as
+    it was: the owner table follows the bone by its rest head and tail, on the next frame and
+    after saving and opening the file. Before, the mesh fell back to its rest shape."""
+    cyl, arm = cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    _bend_upper(arm)
+    before = evaluated_positions(cyl)
+    assert np.abs(before - rest_positions(cyl)).max() > 0.5
+    arm.data.bones["upper"].name = "forearm"
+    bpy.context.scene.frame_set(2)
+    assert cyl.simplex_deform.last_error == ""
+    assert [b.name for b in cyl.simplex_deform.bones] == ["lower", "forearm"]
+    assert np.abs(evaluated_positions(cyl) - before).max() < 1e-6
+    path = str(tmp_path / "renamed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cyl, arm = bpy.data.objects["Cylinder"], bpy.data.objects["Rig"]
+    arm.data.bones["forearm"].name = "upper.001"  # a second rename, in the opened file
+    bpy.context.scene.frame_set(3)
+    assert cyl.simplex_deform.last_error == ""
+    assert np.abs(evaluated_positions(cyl) - before).max() < 1e-6
+
+
+def test_a_deleted_bone_and_a_new_one_in_its_place_is_not_a_rename(empty_scene):
+    """Only a bone standing where the stored one stood is taken for it: a new bone elsewhere
+    is not, and the error says what to do."""
+    cyl, arm = cylinder_rig()
+    assert bind(cyl, arm) == {"FINISHED"}
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    arm.data.edit_bones.remove(arm.data.edit_bones["upper"])
+    other = arm.data.edit_bones.new("other")
+    other.head, other.tail = (0.0, 0.0, 1.0), (0.0, 0.5, 2.0)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.scene.frame_set(2)
+    assert "'upper'" in cyl.simplex_deform.last_error
+    assert "Segment" in cyl.simplex_deform.last_error

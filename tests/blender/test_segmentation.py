@@ -105,15 +105,60 @@ def test_show_segments_toggles_a_colour_attribute(empty_scene):
     assert obj.data.color_attributes.get("simplex_segments") is None
 
 
-def test_a_renamed_bone_is_reported(empty_scene):
+def test_a_renamed_bone_keeps_its_faces_and_a_deleted_one_is_reported(empty_scene):
+    """A bone renamed after Segment is found again by its rest head and tail (its faces keep
+    it); a deleted one is named, with what to do."""
     obj, arm = _segmented_cesium()
-    owned = obj.simplex_deform.bones[int(_owners(obj)[0])].name
+    before = _owners(obj)
+    table = [b.name for b in obj.simplex_deform.bones]
+    owned = table[int(before[0])]
     arm.data.bones[owned].name = "renamed_bone"
     activate(obj)
-    with pytest.raises(RuntimeError, match=f"'{owned}'.*renamed or deleted"):
+    assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+    renamed = [b.name for b in obj.simplex_deform.bones]
+    assert renamed == [("renamed_bone" if n == owned else n) for n in table]
+    assert (_owners(obj) == before).all()
+    assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
+    gone = next(table[i] for i in before if table[i] != owned)
+    activate(arm)
+    bpy.ops.object.mode_set(mode="EDIT")
+    arm.data.edit_bones.remove(arm.data.edit_bones[gone])
+    bpy.ops.object.mode_set(mode="OBJECT")
+    activate(obj)
+    with pytest.raises(RuntimeError, match=f"'{gone}'.*renamed or deleted"):
         bpy.ops.simplex_deform.bind()
-    assert f"'{owned}'" in obj.simplex_deform.last_error
+    assert f"'{gone}'" in obj.simplex_deform.last_error
     assert obj.simplex_deform.is_bound is False
+
+
+def test_owners_from_another_ownership_source_are_computed_again_at_bind(empty_scene):
+    """Segment with Ownership Geometry, then Ownership Auto: bind computes the owners again
+    from the weights (faces assigned by hand would keep theirs) and says so; the same source
+    keeps the stored owners."""
+    from simplex_deform.blender import mesh_io
+    from simplex_deform.core.ownership import owners_from_weights
+
+    obj, arm = import_rig("CesiumMan")
+    obj.simplex_deform.armature = arm
+    obj.simplex_deform.ownership = "GEOMETRY"
+    activate(obj)
+    assert bpy.ops.simplex_deform.segment() == {"FINISHED"}
+    geometric = _owners(obj)
+    table = [b.name for b in obj.simplex_deform.bones]
+    corners = np.array([lv.vertex_index for lv in obj.data.loops])
+    totals = np.array([p.loop_total for p in obj.data.polygons])
+    weights = mesh_io.vertex_group_weights(obj, table)
+    from_weights = owners_from_weights(weights, corners, np.cumsum(totals) - totals, totals)
+    assert (geometric != from_weights).mean() > 0.05  # the two sources differ here
+    assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+    assert (_owners(obj) == geometric).all()  # the same source: kept
+    assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
+    obj.simplex_deform.ownership = "AUTO"
+    assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+    assert [b.name for b in obj.simplex_deform.bones] == table
+    weighted = from_weights >= 0
+    assert (_owners(obj)[weighted] == from_weights[weighted]).all()
+    assert obj.simplex_deform.owners_source == "AUTO"
 
 
 def test_segmentation_works_in_the_mesh_space_of_moved_scaled_objects(empty_scene):

@@ -180,3 +180,25 @@ def test_delta_must_be_a_positive_length(bad):
     with pytest.raises(seg.InvalidInputError, match="delta"):
         seg.segment(v, as_polygons(t), shapes.chain_skeleton(2), crossings=_no_crossings,
                     delta=bad)
+
+
+def test_renamed_bones_are_found_by_their_rest_joints():
+    """A stored owner table follows bones renamed in the rig by their rest head and tail: a
+    plain rename, two bones that swapped names, and nothing for the bones listed in another
+    order, a bone deleted and another
+    added elsewhere, an entry without joints, or two entries on one bone."""
+    from simplex_deform.core.ownership import renamed_bones
+
+    joints = np.array([[0, 0, 0, 0, 0, 1], [0, 0, 1, 0, 0, 2], [0, 0, 2, 0, 0, 3]], float)
+    old = ["hip", "knee", "ankle"]
+    assert renamed_bones(old, joints, ["hip", "shin", "ankle"], joints, 1e-6) == \
+        {"knee": "shin"}
+    assert renamed_bones(old, joints, ["knee", "hip", "ankle"], joints, 1e-6) == \
+        {"hip": "knee", "knee": "hip"}
+    assert renamed_bones(old, joints, ["knee", "hip", "ankle"], joints[[1, 0, 2]], 1e-6) == {}
+    moved = joints.copy()
+    moved[1, 3:] = (0, 1, 2)  # "knee" deleted, "new" added with another tail
+    assert renamed_bones(old, joints, ["hip", "new", "ankle"], moved, 1e-6) == {}
+    assert renamed_bones(old, np.zeros_like(joints), ["hip", "shin", "ankle"], joints,
+                         1e-6) == {}
+    assert renamed_bones(old, joints[[0, 0, 2]], ["a", "b", "ankle"], joints, 1e-6) == {}
