@@ -51,7 +51,8 @@ def _armature():
     return arm
 
 
-def _object(name, bm):
+def mesh_object(name, bm):
+    """A new mesh object `name` in the scene holding bmesh `bm` (freed)."""
     mesh = bpy.data.meshes.new(name)
     bm.to_mesh(mesh)
     bm.free()
@@ -141,7 +142,7 @@ def build():
         bm.from_mesh(mesh)
         bpy.data.meshes.remove(mesh)
         piece_ranges.append((bone, start, len(bm.verts)))
-    arm_skin = _object("ArmSkin", bm)
+    arm_skin = mesh_object("ArmSkin", bm)
     p = _positions(arm_skin)
     chain = [b for b in BONES if b[0] in ("upper_arm", "forearm")]
     weights = {name: np.zeros(len(p)) for name in ("upper_arm", "forearm")}
@@ -153,7 +154,7 @@ def build():
     _skin(arm_skin, arm, weights)
     arm_skin.vertex_groups.new(name="head")  # exists, holds no weight
     # A second skinned mesh on the same armature: the torso over hips and chest.
-    torso = _object("Torso", _tube((0, 0, -0.05), (0, 0, 1.6), 0.3, rings=20))
+    torso = mesh_object("Torso", _tube((0, 0, -0.05), (0, 0, 1.6), 0.3, rings=20))
     tp = _positions(torso)
     _skin(torso, arm, _smooth_weights(tp, [b for b in BONES if b[0] in ("hips", "chest")],
                                       0.08))
@@ -162,11 +163,11 @@ def build():
     for side in (-1, 1):
         eye = bmesh.new()
         bmesh.ops.create_uvsphere(eye, u_segments=8, v_segments=6, radius=0.05)
-        rigid.append(_object(f"Eye{'LR'[side > 0]}", eye))
+        rigid.append(mesh_object(f"Eye{'LR'[side > 0]}", eye))
         rigid[-1].location = (0.08 * side, -0.2, 1.85)
     prop = bmesh.new()
     bmesh.ops.create_cube(prop, size=0.1)
-    rigid.append(_object("Prop", prop))
+    rigid.append(mesh_object("Prop", prop))
     rigid[-1].location = (1.95, -0.15, 1.4)
     for obj, bone in zip(rigid, ("head", "head", "hand"), strict=True):
         world = obj.matrix_world.copy()
@@ -231,7 +232,7 @@ def build_parts_robot(parts=59, bones=18):
         bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=2, use_grid_fill=True)
         centre = bone.head_local + (bone.tail_local - bone.head_local) * ((p // bones + 1) / 4)
         bmesh.ops.translate(bm, vec=centre, verts=bm.verts)
-        obj = _object(f"part{p:02d}", bm)
+        obj = mesh_object(f"part{p:02d}", bm)
         group = obj.vertex_groups.new(name=name)
         group.add(list(range(len(obj.data.vertices))), 1.0, "REPLACE")
         obj.modifiers.new("Armature", "ARMATURE").object = arm

@@ -223,12 +223,12 @@ def build(name):
             spec = SPECS[name]
             rig = _metarig(spec["module"], spec["keep"])
             obj = _skin(rig, spec)
-    _select(obj, rig)
+    select(obj, rig)
     bpy.ops.object.parent_set(type="ARMATURE_AUTO")
     return obj, rig
 
 
-def _select(*objects):
+def select(*objects):
     """Only `objects` selected, the last one active (what an operator on them reads)."""
     import bpy
 
@@ -286,7 +286,7 @@ def _generated(metarig):
     """The rig Rigify generates from `metarig` (which is removed)."""
     import bpy
 
-    _select(metarig)
+    select(metarig)
     with contextlib.redirect_stdout(io.StringIO()):
         bpy.ops.pose.rigify_generate()
     rig = metarig.data.rigify_target_rig

@@ -318,3 +318,111 @@ def test_bones_owning_no_face_are_named_only_where_the_mesh_is_weighted_to_them(
     upper.add([v.index for v in cyl.data.vertices if v.co.z > 1.5], 0.3, "REPLACE")
     summary = actions.bind(cyl)
     assert "owning no face (their weights have no effect): upper" in summary.line()
+
+
+def _weighted_wholly(obj, bone):
+    """Vertices whose weight on `bone` is above 0.99."""
+    group = obj.vertex_groups[bone].index
+    return np.array([v.index for v in obj.data.vertices
+                     if any(g.group == group and g.weight > 0.99 for g in v.groups)])
+
+
+def _gaps(garment, body):
+    """Signed distance of each garment vertex from the body's surface (negative: inside)."""
+    from mathutils.bvhtree import BVHTree
+
+    tree = BVHTree.FromPolygons(evaluated_positions(body).tolist(),
+                                [list(p.vertices) for p in body.data.polygons])
+    out = []
+    for p in evaluated_positions(garment):
+        near, normal, _, _ = tree.find_nearest(p)
+        out.append(np.dot(p - np.array(near), np.array(normal)))
+    return np.array(out)
+
+
+def test_a_layered_character_binds_its_body_and_its_shirt_follows_on_surface_deform(
+        empty_scene, extension):
+    """A new user's character (bench/layered_character.py): a body with automatic weights, an
+    open shirt over it, hair cards and eyes weighted to the head, a sword parented to a hand.
+    The shirt is put on Blender's Surface Deform bound to the body (README, Real characters).
+    Bind All binds the body, keeps Blender's own modifier on the hair and the eyes (exactly the
+    rig) and leaves the sword and the shirt alone; every frame the body follows Blender's
+    result and the shirt keeps its gap over the body (no vertex inside it: bound with the
+    rig's weights like the body, 9 are at frame 20, with Blender's Armature modifier 22); a
+    bone renamed mid-shot changes nothing."""
+    from simplex_deform.bench import layered_character
+
+    parts = layered_character.build()
+    arm = parts["armature"]
+    body, shirt = parts["skinned"]
+    refs = _references([body] + parts["rigid"], arm)
+    shirt.modifiers.remove(shirt.modifiers["Armature"])
+    follow = shirt.modifiers.new("SurfaceDeform", "SURFACE_DEFORM")
+    follow.target = body
+    with bpy.context.temp_override(object=shirt, active_object=shirt):
+        assert bpy.ops.object.surfacedeform_bind(modifier=follow.name) == {"FINISHED"}
+    rest_gap = np.median(_gaps(shirt, body))
+    activate(arm)
+    assert bpy.ops.simplex_deform.bind_rig() == {"FINISHED"}
+    assert body.simplex_deform.is_bound and not body.simplex_deform.rig_exact
+    assert all(o.simplex_deform.rig_exact for o in parts["rigid"])
+    assert not parts["bone_parented"].simplex_deform.is_bound
+    assert not shirt.simplex_deform.is_bound
+    rigid = {o.name: np.arange(len(o.data.vertices)) for o in parts["rigid"]}
+    frames = (1, 10, 20, 30, 40)
+    _check_frames(bpy.context.scene, arm, [body] + parts["rigid"], refs, frames, rigid,
+                  [parts["bone_parented"]])
+    for frame in frames:
+        bpy.context.scene.frame_set(frame)
+        gaps = _gaps(shirt, body)
+        assert (gaps > 0).all() and abs(np.median(gaps) - rest_gap) < 0.05 * rest_gap
+    bpy.context.scene.frame_set(20)
+    before = evaluated_positions(body)
+    arm.data.bones["forearm.L"].name = "lower_arm.L"
+    bpy.context.scene.frame_set(21)
+    bpy.context.scene.frame_set(20)
+    assert body.simplex_deform.last_error == ""
+    assert np.abs(evaluated_positions(body) - before).max() < 1e-6
+
+
+def test_joint_follow_holds_a_head_that_raised_arms_pull_off(empty_scene, extension):
+    """Raising both arms 70° (elbows 90°) of the layered character moves its body's head with
+    the defaults, while hair and eyes on Blender's modifier stay exactly on the head bone
+    (README, Real characters); Joint Follow 10 holds the head within 0.5% of the height, a
+    fifth of the defaults' distance or less, with no fold-over."""
+    from simplex_deform.bench import layered_character
+    from simplex_deform.core import metrics
+
+    parts = layered_character.build()
+    arm = parts["armature"]
+    body = parts["skinned"][0]
+    refs = _references([body], arm)
+    head = _weighted_wholly(body, "head")
+    assert len(head) > 20
+    arm.animation_data.action = None
+    refs[body.name].parent.animation_data.action = None
+    off = {}
+    for follow in (0.3, 10.0):
+        body.simplex_deform.joint_follow = follow
+        activate(body)
+        body.simplex_deform.armature = arm
+        assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
+        for rig in (arm, refs[body.name].parent):
+            layered_character.set_pose(rig, layered_character.ARMS)
+        ours, blender = evaluated_positions(body), evaluated_positions(refs[body.name])
+        off[follow] = np.linalg.norm(ours[head] - blender[head], axis=1).mean() / \
+            layered_character.HEIGHT
+        rest = rest_positions(body)
+        assert metrics.fold_overs(rest, ours, _triangles(body)) == 0
+        assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
+        for rig in (arm, refs[body.name].parent):
+            layered_character.set_pose(rig, {})
+    assert off[10.0] < 0.005 and off[10.0] < 0.2 * off[0.3], off
+
+
+def _triangles(obj):
+    from simplex_deform.core.mesh import triangulate_polygons
+
+    corners = np.array([lv.vertex_index for lv in obj.data.loops])
+    totals = np.array([p.loop_total for p in obj.data.polygons])
+    return triangulate_polygons(corners, np.cumsum(totals) - totals, totals)[0]
