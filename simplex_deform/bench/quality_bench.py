@@ -11,8 +11,9 @@ tube), three of a second (octopus, stocky biped, long-necked bird) and five of a
 dragon tail, low-poly arm, hunched torso, gapped shoulder), the animations of CesiumMan, Fox and
 RiggedFigure, RobotExpressive's skinned hands, the procedural character of the real-character
 tests (bench/characters.py: an arm's skin holding an elbow ball and nine finger segments, and a
-torso), and three characters built from Blender's Rigify metarigs (bench/rigify_characters.py: a
-human, a wolf, a bird). Simplex Deform is bound through `core.deformer.bind` on the arrays the
+torso), three characters built from Blender's Rigify metarigs (bench/rigify_characters.py: a
+human, a wolf, a bird), and the layered character a new user built (bench/layered_character.py:
+a body and an open shirt). Simplex Deform is bound through `core.deformer.bind` on the arrays the
 extension reads (blender/inputs.py), with ownership from the rig's weights (DESIGN.md §1.4), so
 every variant (also ones the UI does not offer, like the legacy band) is measured the same way.
 """
@@ -609,6 +610,24 @@ def run_procedural_character(method_names, say):
     return rows
 
 
+def run_layered_character(method_names, say):
+    """The layered character a new user built (bench/layered_character.py): its body and its
+    open shirt, each bound with its own automatic weights, over its 40-frame action (arms
+    raised 70°, elbows and knees 90°, spine 30°, head turned 45°)."""
+    import bpy
+
+    from . import layered_character
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    parts = layered_character.build()
+    rows = []
+    for obj in parts["skinned"]:
+        say(f"layered character {obj.name}:")
+        rows += _animated_rows(f"layered character {obj.name}", obj, parts["armature"], None,
+                               method_names, say, None, {})
+    return rows
+
+
 def _animated_rows(label, obj, arm, action_name, method_names, say, out_dir, curves):
     import bpy
 
@@ -776,7 +795,8 @@ def check_defaults(rows):
 
 
 def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
-    """only: a subset of "poses", "animations", "rigify" and CREATURES' names (None: all)."""
+    """only: a subset of "poses", "animations", "rigify", "layered" and CREATURES' names (None:
+    all)."""
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
     names = methods()
@@ -791,6 +811,8 @@ def main(data_dir, out_dir="out", json_path=None, say=print, only=None):
     for name in RIGIFY:
         if only is None or "rigify" in only:
             rows += run_rigify(name, out_dir, names, say)
+    if only is None or "layered" in only:
+        rows += run_layered_character(names, say)
     for r in rows:
         r.pop("per_frame_volume", None)
     say(table(rows))
