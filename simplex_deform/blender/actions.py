@@ -541,9 +541,25 @@ def rig_meshes(armature, scene):
         elif why:
             left.append((obj, why))
         elif obj.parent == armature:
-            left.append((obj, "parented to the armature without an Armature modifier: it "
-                              "already moves with it"))
+            left.append((obj, _follows(obj) or "parented to the armature without an Armature "
+                                               "modifier: it already moves with it"))
     return bound, left
+
+
+# Modifiers that make a mesh follow another object's deformed surface.
+FOLLOWING_MODIFIERS = {"SURFACE_DEFORM": "Surface Deform", "MESH_DEFORM": "Mesh Deform",
+                       "SHRINKWRAP": "Shrinkwrap"}
+
+
+def _follows(obj):
+    """Why a mesh with no Armature modifier moves anyway: it follows another mesh through a
+    Surface Deform, Mesh Deform or Shrinkwrap modifier (a garment on a bound body), or None."""
+    for mod in obj.modifiers:
+        kind = FOLLOWING_MODIFIERS.get(mod.type)
+        target = getattr(mod, "target", None) if kind else None
+        if target is not None:
+            return f"it follows '{target.name}' through its {kind} modifier '{mod.name}'"
+    return None
 
 
 SHAPES_NAMED = 3  # left_out_lines: bone display shapes named before "and N more"

@@ -69,7 +69,8 @@ def resolve(values, owned, table, bone_names):
         count = int(np.count_nonzero(owner == -2))
         raise BoneTableError(
             f"{count} faces are owned by {names}, which the armature's deform bones no longer "
-            "include (renamed or deleted?): rename it back, or run Segment again"
+            "include (deleted, or renamed and moved: a bone only renamed is followed): run "
+            "Segment again to give its faces other bones, or undo the change"
         )
     return owner
 

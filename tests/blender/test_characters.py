@@ -368,6 +368,10 @@ def test_a_layered_character_binds_its_body_and_its_shirt_follows_on_surface_def
     assert all(o.simplex_deform.rig_exact for o in parts["rigid"])
     assert not parts["bone_parented"].simplex_deform.is_bound
     assert not shirt.simplex_deform.is_bound
+    actions = importlib.import_module(extension.__name__ + ".simplex_deform.blender.actions")
+    left = dict((o.name, why) for o, why in actions.rig_meshes(arm, bpy.context.scene)[1])
+    assert left["Shirt"] == "it follows 'Body' through its Surface Deform modifier " \
+                            "'SurfaceDeform'"
     rigid = {o.name: np.arange(len(o.data.vertices)) for o in parts["rigid"]}
     frames = (1, 10, 20, 30, 40)
     _check_frames(bpy.context.scene, arm, [body] + parts["rigid"], refs, frames, rigid,

@@ -125,7 +125,7 @@ def test_a_renamed_bone_keeps_its_faces_and_a_deleted_one_is_reported(empty_scen
     arm.data.edit_bones.remove(arm.data.edit_bones[gone])
     bpy.ops.object.mode_set(mode="OBJECT")
     activate(obj)
-    with pytest.raises(RuntimeError, match=f"'{gone}'.*renamed or deleted"):
+    with pytest.raises(RuntimeError, match=f"'{gone}'.*no longer include.*Segment again"):
         bpy.ops.simplex_deform.bind()
     assert f"'{gone}'" in obj.simplex_deform.last_error
     assert obj.simplex_deform.is_bound is False
