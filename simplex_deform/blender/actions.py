@@ -563,6 +563,27 @@ def _follows(obj):
 
 
 SHAPES_NAMED = 3  # left_out_lines: bone display shapes named before "and N more"
+HOLDING_FOLLOW = 3.0  # rigid_parts_line: a Joint Follow from which skins are held (README)
+
+
+def rigid_parts_line(meshes, left_out, setting="Joint Follow"):
+    """A word, after binding a rig's meshes, where parts that move exactly with their bones
+    (kept on Blender's modifier, or parented to a bone) sit beside skins bound with a low
+    Joint Follow: in strong poses such a skin lies 1–3% of the height off its bones, and the
+    parts on it part from it (README, Real characters, "A layered character"). None if not.
+    `setting`: how the caller names Joint Follow (the command line: --joint-follow)."""
+    rigid = [o.name for o in meshes if o.simplex_deform.rig_exact]
+    rigid += [o.name for o, _ in left_out if o.parent_type == "BONE"]
+    skins = [o.name for o in meshes if not o.simplex_deform.rig_exact
+             and o.simplex_deform.joint_follow < HOLDING_FOLLOW]
+    if not rigid or not skins:
+        return None
+    def names(items):
+        shown = ", ".join(f"'{n}'" for n in items[:3])
+        return shown + (f" and {len(items) - 3} more" if len(items) > 3 else "")
+    return (f"{names(rigid)} move exactly with their bones, while the skin of {names(skins)} "
+            "can lie 1–3% of its height off its bones in strong poses: to hold the skin under "
+            f"such parts, raise {setting} ({HOLDING_FOLLOW:g}–10)")
 
 
 def left_out_lines(left_out):

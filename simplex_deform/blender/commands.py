@@ -97,6 +97,9 @@ def bind_meshes(meshes, armature, settings, say=print, left_out=()):
     summaries = actions.bind_meshes(meshes, armature, settings, say)
     for line in actions.left_out_lines(left_out):
         say(line)
+    note = actions.rigid_parts_line(meshes, left_out, "--joint-follow")
+    if note:
+        say(note)
     return summaries
 
 

@@ -106,6 +106,9 @@ class SIMPLEX_OT_bind_rig(bpy.types.Operator):
         except SimplexDeformError as error:
             return _fail(self, None, error)
         _report_summaries(self, summaries, left_out)
+        note = actions.rigid_parts_line(meshes, left_out)
+        if note:
+            self.report({"INFO"}, note)
         return {"FINISHED"}
 
 

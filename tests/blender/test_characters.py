@@ -372,6 +372,13 @@ def test_a_layered_character_binds_its_body_and_its_shirt_follows_on_surface_def
     left = dict((o.name, why) for o, why in actions.rig_meshes(arm, bpy.context.scene)[1])
     assert left["Shirt"] == "it follows 'Body' through its Surface Deform modifier " \
                             "'SurfaceDeform'"
+    bound = [body] + parts["rigid"]
+    note = actions.rigid_parts_line(bound, actions.rig_meshes(arm, bpy.context.scene)[1])
+    assert note.startswith("'Hair', 'Eyes', 'Sword' move exactly with their bones, while the "
+                           "skin of 'Body' can lie") and "raise Joint Follow (3–10)" in note
+    body.simplex_deform.joint_follow = 3.0
+    assert actions.rigid_parts_line(bound, []) is None
+    body.simplex_deform.joint_follow = 0.3
     rigid = {o.name: np.arange(len(o.data.vertices)) for o in parts["rigid"]}
     frames = (1, 10, 20, 30, 40)
     _check_frames(bpy.context.scene, arm, [body] + parts["rigid"], refs, frames, rigid,
