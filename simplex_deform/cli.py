@@ -215,8 +215,8 @@ def _run_blender(args, say, warn):
         demo.run(args.out, say)
     elif args.command == "bind":
         commands.load(args.input)
-        armature = commands.find_armature(args.armature)
         names = [n.strip() for item in args.mesh or () for n in item.split(",") if n.strip()]
+        armature = commands.find_armature(args.armature, names)
         meshes, left_out = commands.find_meshes(armature, names)
         settings = _bind_settings(args)
         if args.pin_object:

@@ -28,7 +28,12 @@ def _writer(stream, fd, saved_fd, prefix):
     except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
         backed = False
     if backed:
-        return lambda text: os.write(saved_fd, f"{prefix}{text}\n".encode())
+        def write(text):
+            try:
+                os.write(saved_fd, f"{prefix}{text}\n".encode())
+            except BrokenPipeError:
+                pass  # the reader is gone (`| head`): the command still finishes its work
+        return write
     return lambda text: print(f"{prefix}{text}", file=stream, flush=True)
 
 

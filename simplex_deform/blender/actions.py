@@ -47,6 +47,12 @@ def check_bindable(obj):
     if why:
         raise BindError(f"'{obj.name}' is {why}: there is nothing to bind (binding it would "
                         "move it twice)")
+    other = other_rig_modifier(obj, arm)
+    if other is not None:
+        raise BindError(f"'{obj.name}' is deformed by armature '{other.object.name}' (its "
+                        f"Armature modifier '{other.name}'), not by '{arm.name}': choose "
+                        f"'{other.object.name}' as its armature, or remove that modifier "
+                        "(it would move the mesh a second time)")
     sharing = bound_sharing_mesh(obj)
     if sharing is not None:
         raise BindError(
@@ -101,6 +107,16 @@ def library_part(obj):
 DISPLAY_SHAPE = "a bone display shape"  # why such a mesh is left alone (left_out_lines)
 
 
+def other_rig_modifier(obj, armature):
+    """An enabled Armature modifier of obj naming another armature, when none names
+    `armature` (binding obj to `armature` would leave it on: the mesh moved twice), else
+    None."""
+    if armature is None or deformed_by(obj, armature):
+        return None
+    return next((m for m in obj.modifiers if m.type == "ARMATURE" and m.object is not None
+                 and m.object != armature and (m.show_viewport or m.show_render)), None)
+
+
 def deformed_by(obj, armature):
     """Whether one of obj's Armature modifiers names `armature`."""
     return any(m.type == "ARMATURE" and m.object == armature for m in obj.modifiers)
@@ -134,10 +150,13 @@ class BindSummary:
     vertices: int = 0  # the mesh's own, seams merged
     unread: list = field(default_factory=list)  # the rig's modifier settings bind does not read
     renamed: list = field(default_factory=list)  # (old, new) bone names the owners followed
+    owning: int = 0  # bones that own faces (0: not counted)
 
     def line(self):
         pieces = "1 piece" if self.pieces == 1 else f"{self.pieces} pieces"
         bones = "1 bone" if self.bones == 1 else f"{self.bones} bones"
+        if 0 < self.owning < self.bones:
+            bones += f" ({self.owning} owning faces)"
         text = (f"bound '{self.name}': {self.faces} faces, {bones}, "
                 f"{pieces} ({self.rigid_pieces} rigid), {self.seconds:.2f} s")
         if self.solve_vertices:
@@ -241,6 +260,7 @@ def bind_object(obj, progress=None, record_rest=False):
         skeleton = mesh_rig.skeleton
         owning = {names[b] for b in np.unique(owner[owner >= 0])}
         summary.renamed = [(a, b) for a, b in summary.renamed if b in owning]
+        summary.owning = len(owning)
     # Solved where the rig's bones turn rigidly (an unapplied non-uniform scale undone).
     space = mesh_rig.space if skeleton is not None else None
     vertices = mesh_rig.points(bound.mesh.vertices) if skeleton is not None else \
@@ -572,10 +592,13 @@ def rigid_parts_line(meshes, left_out, setting="Joint Follow"):
     Joint Follow: in strong poses such a skin lies 1–3% of the height off its bones, and the
     parts on it part from it (README, Real characters, "A layered character"). None if not.
     `setting`: how the caller names Joint Follow (the command line: --joint-follow)."""
-    rigid = [o.name for o in meshes if o.simplex_deform.rig_exact]
-    rigid += [o.name for o, _ in left_out if o.parent_type == "BONE"]
-    skins = [o.name for o in meshes if not o.simplex_deform.rig_exact
-             and o.simplex_deform.joint_follow < HOLDING_FOLLOW]
+    parts = {o.name: ownership.owning_bones(o) for o in meshes if o.simplex_deform.rig_exact}
+    parts.update((o.name, {o.parent_bone}) for o, _ in left_out if o.parent_type == "BONE")
+    skins = {o.name: ownership.owning_bones(o) for o in meshes if not o.simplex_deform.rig_exact
+             and o.simplex_deform.joint_follow < HOLDING_FOLLOW}
+    # Only parts on a bone that also moves some of a skin's faces (hair and eyes on the head).
+    rigid = [n for n, bones in parts.items() if any(bones & b for b in skins.values())]
+    skins = [n for n, bones in skins.items() if any(bones & b for b in parts.values())]
     if not rigid or not skins:
         return None
     def names(items):

@@ -50,7 +50,9 @@ def import_skinned(path, mesh_name=None):
     return obj, armature
 
 
-def find_armature(name=None):
+def find_armature(name=None, mesh_names=()):
+    """The armature named, else the only one, else the one that deforms the meshes named (or
+    any mesh) through an Armature modifier."""
     armatures = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
     if name:
         match = [o for o in armatures if o.name == name]
@@ -61,11 +63,21 @@ def find_armature(name=None):
     if not armatures:
         raise CommandError("the file has no armature: give --armature or add one")
     if len(armatures) > 1:
-        # The one that deforms meshes (a Rigify file also holds the metarig, which deforms none).
+        # The one that deforms the named meshes, or any mesh (a Rigify file also holds the
+        # metarig, which deforms none).
         meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
-        deforming = [a for a in armatures if any(actions.deformed_by(o, a) for o in meshes)]
+        named = [o for o in meshes if o.name in (mesh_names or ())]
+        deforming = [a for a in armatures if any(actions.deformed_by(o, a)
+                                                 for o in (named or meshes))]
         if len(deforming) == 1:
             return deforming[0]
+        if named and len(deforming) > 1:
+            by = "; ".join(
+                f"'{o.name}': " + (", ".join(a.name for a in armatures
+                                             if actions.deformed_by(o, a)) or "none")
+                for o in named)
+            raise CommandError(f"the meshes named are deformed by different armatures ({by}): "
+                               "bind each armature's meshes in their own run, with --armature")
         raise CommandError(f"several armatures ({', '.join(o.name for o in armatures)}): "
                            "choose one with --armature")
     return armatures[0]
@@ -187,6 +199,11 @@ def render_file(frames, out_dir, engine="WORKBENCH", say=print, warn=warn_to_std
     os.makedirs(out_dir, exist_ok=True)
     if engine == "WORKBENCH":
         render.workbench(scene, resolution=(640, 480))
+    elif scene.render.engine != "BLENDER_WORKBENCH" and scene.world is None and not any(
+            o.type == "LIGHT" for o in scene.objects):
+        warn(f"the scene has no light and no world, so {scene.render.engine} renders it black "
+             "(an imported FBX or glTF brings none): add a light, or leave out --engine "
+             "(Workbench lights the meshes itself)")
     if scene.camera is None:
         render.frame_shot(scene, render.visible_meshes(scene), range(start, end + 1),
                           direction=(0.6, 1.0, -0.35))

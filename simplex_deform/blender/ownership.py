@@ -47,6 +47,16 @@ def has_ownership(obj):
             and len(obj.simplex_deform.bones) > 0)
 
 
+def owning_bones(obj):
+    """The names of the bones that own faces of obj's stored ownership (empty without one)."""
+    values = mesh_io.read_face_int(obj.data, OWNER)
+    table = [b.name for b in obj.simplex_deform.bones]
+    if values is None or not table:
+        return set()
+    used = np.unique(values[(values >= 0) & (values < len(table))])
+    return {table[i] for i in used}
+
+
 def remove_ownership(obj):
     """Remove what bind or segment stored (undone by unbind, or after a failed bind)."""
     for name in (OWNER, OWNED):

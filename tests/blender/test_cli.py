@@ -198,3 +198,32 @@ def test_of_several_armatures_bind_takes_the_one_meshes_are_deformed_by(tmp_path
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     code, _, err = run("bind", path, "--out", tmp_path / "bound.blend")
     assert code == 1 and "several armatures" in err and rig.name in err and "metarig" in err
+    # --mesh takes its own armature; meshes of two armatures, or a wrong --armature, are refused
+    code, out, err = run("bind", path, "--mesh", "Cylinder", "--out", tmp_path / "one.blend")
+    assert code == 0 and out.startswith("bound 'Cylinder'"), err
+    code, _, err = run("bind", path, "--mesh", f"Cylinder,{other.name}", "--out",
+                       tmp_path / "one.blend")
+    assert code == 1 and "deformed by different armatures" in err
+    code, _, err = run("bind", path, "--mesh", "Cylinder", "--armature", "metarig", "--out",
+                       tmp_path / "one.blend")
+    assert code == 1 and f"is deformed by armature '{rig.name}'" in err, err
+
+
+def test_a_reader_that_goes_away_does_not_lose_the_bound_file(tmp_path, extension):
+    """`bind ... | head -1`: the pipe closes after the first line, and bind still saves."""
+    out = tmp_path / "bound.blend"
+    done = subprocess.Popen([sys.executable, "-m", "simplex_deform", "bind",
+                             str(DATA / "RobotExpressive.glb"), "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    done.stdout.close()  # nobody reads: every line meets a broken pipe
+    err = done.stderr.read().decode()
+    assert done.wait(timeout=600) == 0, err
+    assert out.exists() and "Broken pipe" not in err
+
+
+def test_render_with_the_files_engine_warns_of_a_scene_without_light(tmp_path, extension):
+    bound = tmp_path / "bound.blend"
+    assert run("bind", DATA / "RiggedSimple.glb", "--out", bound)[0] == 0
+    code, _, err = run("render", bound, "--frames", "1:1", "--engine", "file", "--out",
+                       tmp_path / "frames")
+    assert code == 0 and "no light and no world" in err, err
