@@ -601,12 +601,15 @@ def rigid_parts_line(meshes, left_out, setting="Joint Follow"):
     skins = [n for n, bones in skins.items() if any(bones & b for b in parts.values())]
     if not rigid or not skins:
         return None
-    def names(items):
-        shown = ", ".join(f"'{n}'" for n in items[:3])
-        return shown + (f" and {len(items) - 3} more" if len(items) > 3 else "")
-    return (f"{names(rigid)} move exactly with their bones, while the skin of {names(skins)} "
-            "can lie 1–3% of its height off its bones in strong poses: to hold the skin under "
-            f"such parts, raise {setting} ({HOLDING_FOLLOW:g}–10)")
+    return (f"{_listed(rigid)} move exactly with their bones, while the skin of "
+            f"{_listed(skins)} can lie 1–3% of its height off its bones in strong poses: to "
+            f"hold the skin under such parts, raise {setting} ({HOLDING_FOLLOW:g}–10)")
+
+
+def _listed(names, shown=3):
+    """'a', 'b', 'c' and N more."""
+    more = f" and {len(names) - shown} more" if len(names) > shown else ""
+    return ", ".join(f"'{n}'" for n in names[:shown]) + more
 
 
 def left_out_lines(left_out):
