@@ -178,9 +178,8 @@ class BindSummary:
 
 def unused_bones_text(names):
     """The note on bones weighted on a mesh that own none of its faces."""
-    more = f" and {len(names) - 8} more" if len(names) > 8 else ""
-    return (f"bones weighted here but owning no face (their weights have no effect): "
-            f"{', '.join(names[:8])}{more}")
+    return ("bones weighted here but owning no face (their weights have no effect): "
+            + _listed(names, 8, quote=""))
 
 
 def unread_modifier_settings(obj, armature):
@@ -408,17 +407,6 @@ def disable_armature_modifiers(obj):
     s.disabled_modifiers = "\t".join(previous + [n for n in names if n not in previous])
 
 
-def _bones_gone(binding):
-    """Whether a bone the binding reads is no longer in its armature (renamed or deleted)."""
-    import bpy
-
-    arm = bpy.data.objects.get(binding.armature) if binding.armature is not None else None
-    if arm is None or arm.type != "ARMATURE":
-        return False  # read_pose says the armature is gone
-    bones = arm.pose.bones
-    return any(name not in bones for name in binding.bone_names)
-
-
 def solve(objects, depsgraph=None):
     """Deform bound meshes for the current pose and write their output: per armature one pose
     read and one core call (core.binding.deform_all), one write per mesh. Failures go to each
@@ -429,12 +417,10 @@ def solve(objects, depsgraph=None):
             continue  # the output is not shown in Edit Mode; solve after it
         try:
             # Vertices or faces added or removed since the bind (a script, an add-on; Edit Mode
-            # is caught on leaving it): the binding is stale, bind again (registry.refresh).
+            # is caught on leaving it), or a bone it reads renamed or deleted: the binding is
+            # stale, bind again (registry.refresh).
             registry.refresh(obj, ())
             b = registry.get(obj)
-            if b is not None and _bones_gone(b):
-                registry.forget(obj.name_full)  # renamed (bind follows it) or deleted
-                b = None
             if b is None:
                 bind_object(obj)
                 b = registry.get(obj)
@@ -606,10 +592,10 @@ def rigid_parts_line(meshes, left_out, setting="Joint Follow"):
             f"hold the skin under such parts, raise {setting} ({HOLDING_FOLLOW:g}–10)")
 
 
-def _listed(names, shown=3):
-    """'a', 'b', 'c' and N more."""
+def _listed(names, shown=3, quote="'"):
+    """'a', 'b', 'c' and N more: the first `shown` names."""
     more = f" and {len(names) - shown} more" if len(names) > shown else ""
-    return ", ".join(f"'{n}'" for n in names[:shown]) + more
+    return ", ".join(f"{quote}{n}{quote}" for n in names[:shown]) + more
 
 
 def left_out_lines(left_out):
@@ -620,9 +606,8 @@ def left_out_lines(left_out):
     if len(shapes) == 1:
         lines.append(f"left '{shapes[0]}' alone: {DISPLAY_SHAPE}")
     elif shapes:
-        named = ", ".join(f"'{n}'" for n in sorted(shapes)[:SHAPES_NAMED])
-        more = f" and {len(shapes) - SHAPES_NAMED} more" if len(shapes) > SHAPES_NAMED else ""
-        lines.append(f"left {len(shapes)} bone display shapes alone ({named}{more})")
+        lines.append(f"left {len(shapes)} bone display shapes alone "
+                     f"({_listed(sorted(shapes), SHAPES_NAMED)})")
     return lines
 
 

@@ -1,7 +1,8 @@
 """The bindings in memory (DESIGN.md §2), keyed by object name, and the one place that decides a
 binding is stale: `refresh` compares the parts of the fingerprint a change may have touched
 (mesh, rig, settings) with the ones the bind was made from, and drops the binding when one
-differs. A dropped binding is rebuilt lazily by the next solve (after a load, an undo, an edit).
+differs, or when a bone it reads is gone. A dropped binding is rebuilt lazily by the next
+solve (after a load, an undo, an edit).
 """
 
 from dataclasses import dataclass
@@ -47,6 +48,18 @@ def clear():
     _BINDINGS.clear()
 
 
+def _bones_gone(binding):
+    """Whether a bone the binding reads is no longer in its armature (renamed: bind follows it;
+    or deleted). Checked on every refresh, whatever `parts` (5 µs for 61 bones)."""
+    import bpy
+
+    arm = bpy.data.objects.get(binding.armature) if binding.armature is not None else None
+    if arm is None or arm.type != "ARMATURE":
+        return False  # read_pose says the armature is gone
+    bones = arm.pose.bones
+    return any(name not in bones for name in binding.bone_names)
+
+
 def refresh(obj, parts=PARTS):
     """Drop obj's binding when any of `parts` of what it was bound from changed. Returns True
     when it was dropped (the next solve binds again)."""
@@ -54,7 +67,8 @@ def refresh(obj, parts=PARTS):
     if b is None or obj.mode == "EDIT":
         return False  # edit-mode data is not the mesh's; leaving Edit Mode refreshes it
     mesh = obj.data
-    changed = len(mesh.vertices) != b.n_vertices or len(mesh.polygons) != b.n_polygons
+    changed = len(mesh.vertices) != b.n_vertices or len(mesh.polygons) != b.n_polygons \
+        or _bones_gone(b)
     for part in parts:
         if changed:
             break
