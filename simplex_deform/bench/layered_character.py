@@ -9,8 +9,10 @@ import math
 
 import bmesh
 import bpy
+import numpy as np
 from mathutils import Matrix, Vector
 
+from ..core.mesh import connected_components
 from .characters import mesh_object
 from .rigify_characters import select
 
@@ -105,24 +107,12 @@ def _shirt(body):
     cut = [v for v in bm.verts if v.co.z > 1.47 or v.co.z < 0.88 or abs(v.co.x) > 0.36]
     bmesh.ops.delete(bm, geom=cut, context="VERTS")
     # Keep the largest connected piece (the legs' stubs below the hem go).
-    pieces, seen = [], set()
-    for v in bm.verts:
-        if v in seen:
-            continue
-        stack, piece = [v], []
-        seen.add(v)
-        while stack:
-            a = stack.pop()
-            piece.append(a)
-            for e in a.link_edges:
-                b = e.other_vert(a)
-                if b not in seen:
-                    seen.add(b)
-                    stack.append(b)
-        pieces.append(piece)
-    pieces.sort(key=len, reverse=True)
-    for piece in pieces[1:]:
-        bmesh.ops.delete(bm, geom=piece, context="VERTS")
+    bm.verts.index_update()
+    edges = np.array([[e.verts[0].index, e.verts[1].index, e.verts[1].index] for e in bm.edges])
+    _, piece = connected_components(len(bm.verts), edges)
+    largest = np.argmax(np.bincount(piece))
+    bmesh.ops.delete(bm, geom=[v for v in bm.verts if piece[v.index] != largest],
+                     context="VERTS")
     return mesh_object("Shirt", bm)
 
 

@@ -42,6 +42,14 @@ def _all_owned(obj):
     return owned.all() and (owner >= 0).all() and (owner < len(obj.simplex_deform.bones)).all()
 
 
+def _triangles(obj):
+    """The mesh's faces fan-triangulated, as bind does."""
+    from simplex_deform.blender import mesh_io
+    from simplex_deform.core.mesh import triangulate_polygons
+
+    return triangulate_polygons(*mesh_io.polygons(obj.data))[0]
+
+
 def _pieces(obj):
     """Connected pieces of the mesh after welding: (n,) label per original vertex."""
     from simplex_deform.core import mesh as meshlib
@@ -49,10 +57,7 @@ def _pieces(obj):
     rest = rest_positions(obj)
     size = np.linalg.norm(np.ptp(rest, axis=0))
     _, index = meshlib.weld(rest, 1e-6 * size)
-    corners = np.array([lv.vertex_index for lv in obj.data.loops])
-    totals = np.array([p.loop_total for p in obj.data.polygons])
-    tris, _ = meshlib.triangulate_polygons(corners, np.cumsum(totals) - totals, totals)
-    _, labels = meshlib.connected_components(int(index.max()) + 1, index[tris])
+    _, labels = meshlib.connected_components(int(index.max()) + 1, index[_triangles(obj)])
     return labels[index]
 
 
@@ -429,11 +434,3 @@ def test_joint_follow_holds_a_head_that_raised_arms_pull_off(empty_scene, extens
         for rig in (arm, refs[body.name].parent):
             layered_character.set_pose(rig, {})
     assert off[10.0] < 0.005 and off[10.0] < 0.2 * off[0.3], off
-
-
-def _triangles(obj):
-    from simplex_deform.core.mesh import triangulate_polygons
-
-    corners = np.array([lv.vertex_index for lv in obj.data.loops])
-    totals = np.array([p.loop_total for p in obj.data.polygons])
-    return triangulate_polygons(corners, np.cumsum(totals) - totals, totals)[0]

@@ -145,10 +145,8 @@ def test_owners_from_another_ownership_source_are_computed_again_at_bind(empty_s
     assert bpy.ops.simplex_deform.segment() == {"FINISHED"}
     geometric = _owners(obj)
     table = [b.name for b in obj.simplex_deform.bones]
-    corners = np.array([lv.vertex_index for lv in obj.data.loops])
-    totals = np.array([p.loop_total for p in obj.data.polygons])
     weights = mesh_io.vertex_group_weights(obj, table)
-    from_weights = owners_from_weights(weights, corners, np.cumsum(totals) - totals, totals)
+    from_weights = owners_from_weights(weights, *mesh_io.polygons(obj.data))
     assert (geometric != from_weights).mean() > 0.05  # the two sources differ here
     assert bpy.ops.simplex_deform.bind() == {"FINISHED"}
     assert (_owners(obj) == geometric).all()  # the same source: kept
