@@ -62,6 +62,7 @@ def remove_ownership(obj):
     for name in (OWNER, OWNED):
         mesh_io.remove_attribute(obj.data, name)
     obj.simplex_deform.bones.clear()
+    obj.simplex_deform.owners_source = ""
 
 
 def resolve(values, owned, table, bone_names):

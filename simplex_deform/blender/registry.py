@@ -50,7 +50,7 @@ def clear():
 
 def _bones_gone(binding):
     """Whether a bone the binding reads is no longer in its armature (renamed: bind follows it;
-    or deleted). Checked on every refresh, whatever `parts` (5 µs for 61 bones)."""
+    or deleted). Checked on every refresh, whatever `parts`: a name lookup per bone."""
     import bpy
 
     arm = bpy.data.objects.get(binding.armature) if binding.armature is not None else None

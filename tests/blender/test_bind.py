@@ -75,6 +75,8 @@ def test_bound_rig_follows_its_skeleton_and_survives_save_and_reload(empty_scene
     activate(obj)
     assert bpy.ops.simplex_deform.unbind() == {"FINISHED"}
     assert snapshot(obj) == before
+    s = obj.simplex_deform  # and the owners bind added are gone with their table and source
+    assert not len(s.bones) and s.owners_source == ""
 
 
 def test_several_meshes_follow_one_armature(empty_scene):
